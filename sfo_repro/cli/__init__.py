@@ -1,0 +1,115 @@
+"""The ``sfo-repro`` command.
+
+Each sub-command lives in its own module here and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` (called with
+the parsed arguments, returning an exit code). Heavy imports happen inside
+``func``, so ``--help`` is instant.
+
+Errors the package raises on purpose (:class:`~sfo_repro.errors.SfoReproError`)
+are printed as one line on stderr with exit code 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from sfo_repro import __version__
+from sfo_repro.errors import LogFormatError, SfoReproError
+
+#: Sub-command modules, in the order ``--help`` lists them.
+COMMAND_MODULES = (
+    "objects",
+    "render",
+    "simulate",
+    "validate",
+    "metrics",
+    "physical",
+    "reproduce",
+    "bench",
+    "train_embedding",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: one line, exit 2
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="sfo-repro",
+        description=(
+            "Reproduce Sanders et al. (CASE 2020), 'Non-Markov Policies to Reduce Sequential "
+            "Failures in Robot Bin Picking': simulate heaps, run the five policies, compute "
+            "SFR / MSL / MPPH / POSP, and rebuild the paper's tables and figures."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"sfo-repro {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"sfo_repro.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"sfo_repro.cli.{name}":
+                continue  # command not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = nonnegative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a float > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except LogFormatError as exc:
+        for line in exc.problems:
+            print(line, file=sys.stderr)
+        print(f"sfo-repro {args.command}: {len(exc.problems)} problem(s) found", file=sys.stderr)
+        return 1
+    except SfoReproError as exc:
+        print(f"sfo-repro {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sfo-repro {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,26 @@
+"""Error types that reach the user. The command line prints them as one line
+(no traceback) and exits non-zero."""
+
+from __future__ import annotations
+
+
+class SfoReproError(Exception):
+    """Base of every error the package raises on purpose."""
+
+
+class UserInputError(SfoReproError, ValueError):
+    """Bad input from the user: an unknown name, an out-of-range value, a path
+    that cannot be written."""
+
+
+class PlacementError(SfoReproError, RuntimeError):
+    """The heap could not be placed (objects keep leaving the bin)."""
+
+
+class LogFormatError(SfoReproError):
+    """An attempt log does not follow the format. ``problems`` holds every
+    ``FILE:LINE: column 'name': what is wrong (got 'value')`` line."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
