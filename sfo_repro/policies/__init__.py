@@ -1,0 +1,40 @@
+"""The five picking policies of the paper (section V).
+
+========  =======================================================  ==================
+name      rule                                                     memory
+========  =======================================================  ==================
+markov    best predicted grasp over all grippers                   none
+cluster   mask a whole object from the gripper that failed on it   object ids per gripper
+cache     cluster's rule on persistent identities (failure cache)  identities per gripper
+circle    mask a disc of radius r around the failed grasp point    discs per gripper
+swap      retry near the failure with another gripper; then discs  discs + pending swap
+========  =======================================================  ==================
+"""
+
+from __future__ import annotations
+
+from sfo_repro.errors import UserInputError
+from sfo_repro.policies.base import Policy, StepView, best_grasp
+from sfo_repro.policies.circle import DEFAULT_RADIUS, CirclePolicy, SwapPolicy
+from sfo_repro.policies.cluster import CachePolicy, ClusterPolicy
+from sfo_repro.policies.markov import MarkovPolicy
+
+POLICIES = {"markov": MarkovPolicy, "cluster": ClusterPolicy, "cache": CachePolicy, "circle": CirclePolicy, "swap": SwapPolicy}
+#: The policies of the paper's simulation (Table II); cache is physical-only there.
+SIM_POLICIES = ("markov", "cluster", "circle", "swap")
+ALL_POLICIES = ("markov", "cluster", "cache", "circle", "swap")
+
+
+def make_policy(name: str, *, radius: float = DEFAULT_RADIUS, min_radius: float | None = None) -> Policy:
+    """A fresh policy by name; ``radius``/``min_radius`` apply to circle and swap."""
+    if name not in POLICIES:
+        raise UserInputError(f"unknown policy {name!r} (choose from {', '.join(POLICIES)})")
+    if name == "circle":
+        return CirclePolicy(radius)
+    if name == "swap":
+        return SwapPolicy(radius, min_radius)
+    return POLICIES[name]()
+
+
+__all__ = ["ALL_POLICIES", "DEFAULT_RADIUS", "POLICIES", "SIM_POLICIES", "Policy", "StepView", "best_grasp", "make_policy",
+           "MarkovPolicy", "ClusterPolicy", "CachePolicy", "CirclePolicy", "SwapPolicy"]
