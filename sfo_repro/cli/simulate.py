@@ -1,0 +1,76 @@
+"""``sfo-repro simulate``: run policies on simulated heaps."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sfo_repro.cli import nonnegative_int, positive_float, positive_int
+
+
+def _policy_list(text: str) -> list[str]:
+    from sfo_repro.policies import POLICIES
+
+    names = [p.strip() for p in text.split(",") if p.strip()]
+    bad = [p for p in names if p not in POLICIES]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"unknown policy {', '.join(bad) or repr(text)} (choose from {', '.join(POLICIES)}, comma-separated)")
+    return names
+
+
+def register(sub) -> None:
+    from sfo_repro.environments import ENVIRONMENTS
+
+    p = sub.add_parser(
+        "simulate",
+        help="run policies on simulated heaps and write the attempt log",
+        description=(
+            "Run each policy on N simulated heaps of one environment. Trial i of every policy starts from "
+            "the same heap (paired comparisons). Results are written per finished trial under --out; "
+            "running the same command again reuses finished trials and runs only the missing ones."
+        ),
+    )
+    p.add_argument("--env", required=True, choices=sorted(ENVIRONMENTS), metavar="ENV",
+                   help=f"environment: {', '.join(ENVIRONMENTS)}")
+    p.add_argument("--policy", required=True, type=_policy_list, metavar="P[,P...]",
+                   help="policies, comma-separated: markov, cluster, cache, circle, swap")
+    p.add_argument("--trials", required=True, type=positive_int, metavar="N", help="heaps per policy")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="root seed (default 0)")
+    p.add_argument("--workers", type=positive_int, default=1, metavar="W", help="worker processes (default 1)")
+    p.add_argument("--scheduler", default=None, metavar="local|ADDRESS",
+                   help="run on dask.distributed: 'local' starts a LocalCluster of --workers processes, "
+                        "tcp://HOST:PORT uses an existing scheduler (default: no dask)")
+    p.add_argument("--radius", type=positive_float, default=0.015, metavar="R",
+                   help="circle/swap disc radius in metres on the heap (default 0.015, the paper's)")
+    p.add_argument("--min-radius", type=positive_float, default=None, metavar="R'",
+                   help="swap's smallest radius after halving (default radius/4)")
+    p.add_argument("--perception", default="oracle", choices=["oracle"],
+                   help="segmentation and tracking: oracle = simulator ground truth (the paper's setting)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run directory (created; reused if it exists)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from sfo_repro.metrics import compute_metrics
+    from sfo_repro.runner import RunConfig, read_run, run_experiment
+
+    config = RunConfig(env=args.env, seed=args.seed, radius=args.radius, min_radius=args.min_radius,
+                       perception=args.perception)
+    summary = run_experiment(config, args.policy, args.trials, args.out, workers=args.workers,
+                             scheduler=args.scheduler, progress=not args.no_progress)
+    df = read_run(summary.out_dir, args.policy, args.trials)
+    if len(df):
+        table = compute_metrics(df)
+        cols = [c for c in ("env", "policy", "n_trials", "reliability", "sfr", "msl", "mpph", "posp") if c in table]
+        print(table[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    print(f"{summary.out_dir}: ran {summary.n_run} heaps, reused {summary.n_reused} finished trials "
+          f"in {summary.seconds:.1f} s", file=sys.stderr)
+    if summary.errors:
+        for (policy, trial), err in sorted(summary.errors.items()):
+            last = err.strip().splitlines()[-1] if err.strip() else "error"
+            print(f"trial {trial} of {policy} failed: {last}", file=sys.stderr)
+        print(f"{len(summary.errors)} trial(s) failed; their tracebacks are in {summary.out_dir}/done/", file=sys.stderr)
+        return 1
+    return 0

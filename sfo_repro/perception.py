@@ -1,0 +1,39 @@
+"""Perception: from an observation to the segments a policy may use.
+
+``oracle`` is the paper's simulation setting, "an optimal segmentation and
+tracking method": segments are the simulator's ground-truth heap slots, and a
+slot keeps its id for the whole trial. (``estimated`` perception, from depth
+alone, is a later addition.)
+"""
+
+from __future__ import annotations
+
+from sfo_repro.errors import UserInputError
+from sfo_repro.policies.base import StepView
+from sfo_repro.records import Observation
+
+PERCEPTIONS = ("oracle",)
+
+
+class OraclePerception:
+    """Ground-truth segmentation and identities."""
+
+    name = "oracle"
+
+    def view(self, obs: Observation, object_ids: tuple[int, ...], grippers: tuple[str, ...]) -> StepView:
+        """object_ids : the set id of the object in each heap slot."""
+        if obs.segmentation is None:
+            raise ValueError("oracle perception needs the simulator's segmentation")
+        return StepView(
+            observation=obs,
+            segments=obs.segmentation,
+            world_points=obs.world_points(),
+            identities={slot: int(i) for slot, i in enumerate(object_ids)},
+            grippers=grippers,
+        )
+
+
+def make_perception(name: str):
+    if name == "oracle":
+        return OraclePerception()
+    raise UserInputError(f"unknown perception {name!r} (choose from {', '.join(PERCEPTIONS)})")
