@@ -1,0 +1,38 @@
+"""``sfo-repro reproduce``: execute the notebooks headless with papermill."""
+
+from __future__ import annotations
+
+import sys
+
+
+def register(sub) -> None:
+    from sfo_repro.reproduce import NOTEBOOKS
+
+    listing = "; ".join(f"{nb.name} ({nb.title})" for nb in NOTEBOOKS)
+    p = sub.add_parser(
+        "reproduce",
+        help="rebuild the paper's tables and figures by running every notebook headless",
+        description=(
+            "Execute the notebooks under notebooks/ with papermill on the project's kernel, write each "
+            "artefact and an executed copy of each notebook into --out, and MANIFEST.json listing which "
+            f"notebook produced which file. Notebooks: {listing}. Simulation runs are cached, so a second "
+            "run reuses them."
+        ),
+    )
+    p.add_argument("--quick", action="store_true", help="smoke scale (a few trials): minutes instead of the paper's scale")
+    p.add_argument("--out", default="paper_figures", metavar="DIR", help="output folder (default paper_figures)")
+    p.add_argument("--only", action="append", metavar="NAME", default=None,
+                   help="run only this notebook (repeatable): " + ", ".join(nb.name for nb in NOTEBOOKS))
+    p.add_argument("--cell-timeout", type=int, default=None, metavar="SECONDS", help="papermill per-cell timeout")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from sfo_repro.reproduce import reproduce
+
+    manifest = reproduce(args.out, quick=args.quick, only=args.only, progress=not args.no_progress,
+                         cell_timeout=args.cell_timeout)
+    print(f"{args.out}: {len(manifest['artefacts'])} artefacts listed in MANIFEST.json "
+          f"({', '.join(f'{k} {v:.0f} s' for k, v in manifest['seconds'].items())})", file=sys.stderr)
+    return 0

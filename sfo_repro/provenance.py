@@ -1,0 +1,199 @@
+"""Writing artefacts with a provenance record, and validating notebook
+parameters.
+
+Every table and figure is written through :func:`save_table` or
+:func:`save_figure`; each writes its files atomically and, beside them,
+``<stem>.provenance.json`` with the parameters, the git commit, package
+versions, the seed and how long the producing notebook had run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from sfo_repro import SIM_VERSION, __version__
+from sfo_repro.errors import UserInputError
+from sfo_repro.paths import REPO_ROOT
+
+_PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch")
+
+
+def git_commit() -> dict:
+    """{"commit": sha or None, "dirty": bool or None} of the repository."""
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                               capture_output=True, text=True, timeout=10)
+        if sha.returncode != 0:
+            return {"commit": None, "dirty": None}
+        return {"commit": sha.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def package_versions() -> dict[str, str | None]:
+    out = {"python": platform.python_version(), "sfo_repro": __version__, "sim_version": SIM_VERSION}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+# ----------------------------------------------------------- parameters
+
+
+@dataclass(frozen=True)
+class Param:
+    """One notebook parameter: its type and allowed range or choices."""
+
+    name: str
+    type: type | tuple[type, ...]
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple | None = None
+    optional: bool = False
+
+    def check(self, value: Any) -> None:
+        if value is None and self.optional:
+            return
+        types = self.type if isinstance(self.type, tuple) else (self.type,)
+        if isinstance(value, bool) and bool not in types:
+            ok = False
+        else:
+            ok = isinstance(value, types)
+        if not ok:
+            want = " or ".join(t.__name__ for t in types)
+            raise UserInputError(f"parameter {self.name!r}: expected {want}, got {type(value).__name__} {value!r}")
+        if self.choices is not None and value not in self.choices:
+            raise UserInputError(f"parameter {self.name!r}: must be one of {list(self.choices)}, got {value!r}")
+        if self.minimum is not None and value < self.minimum:
+            raise UserInputError(f"parameter {self.name!r}: must be >= {self.minimum}, got {value!r}")
+        if self.maximum is not None and value > self.maximum:
+            raise UserInputError(f"parameter {self.name!r}: must be <= {self.maximum}, got {value!r}")
+
+
+#: Parameters shared by the notebooks (a notebook may add its own).
+COMMON_PARAMS = {
+    "out_dir": Param("out_dir", str),
+    "n_trials": Param("n_trials", int, minimum=1),
+    "seed": Param("seed", int, minimum=0),
+    "workers": Param("workers", int, minimum=1, maximum=64),
+    "scheduler": Param("scheduler", str, optional=True),
+    "n_resamples": Param("n_resamples", int, minimum=100),
+}
+
+
+@dataclass
+class Artefacts:
+    """The context a notebook opens with its first library call: validated
+    parameters, the output folder, and the clock for provenance."""
+
+    notebook: str
+    params: dict
+    out_dir: Path
+    started: float = field(default_factory=time.time)
+    written: list[str] = field(default_factory=list)
+
+    def _provenance(self, stem: str, files: list[str], extra: dict | None) -> dict:
+        return {
+            "artefact": stem, "files": files, "notebook": self.notebook, "parameters": self.params,
+            "seed": self.params.get("seed"), "git": git_commit(), "versions": package_versions(),
+            "seconds_since_notebook_start": round(time.time() - self.started, 2),
+            "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **(extra or {}),
+        }
+
+    def _finish(self, stem: str, files: list[str], extra: dict | None) -> list[Path]:
+        _atomic_text(self.out_dir / f"{stem}.provenance.json", json.dumps(self._provenance(stem, files, extra), indent=1, default=str) + "\n")
+        self.written.extend(files)
+        return [self.out_dir / f for f in files]
+
+    def save_table(self, df, stem: str, *, formats=("csv", "md", "tex"), extra: dict | None = None, float_format="%.3f") -> list[Path]:
+        """Write ``df`` as ``stem.csv`` / ``.md`` / ``.tex`` (+ provenance)."""
+        files = []
+        for fmt in formats:
+            if fmt == "csv":
+                text = df.to_csv(index=False)
+            elif fmt == "md":
+                text = _markdown(df, float_format)
+            elif fmt == "tex":
+                text = df.to_latex(index=False, float_format=lambda v: float_format % v, na_rep="--")
+            else:
+                raise ValueError(fmt)
+            _atomic_text(self.out_dir / f"{stem}.{fmt}", text)
+            files.append(f"{stem}.{fmt}")
+        return self._finish(stem, files, extra)
+
+    def save_figure(self, fig, stem: str, *, extra: dict | None = None) -> list[Path]:
+        """Write a matplotlib Figure as ``stem.png`` (150 dpi) and ``stem.pdf``."""
+        files = []
+        for fmt in ("png", "pdf"):
+            path = self.out_dir / f"{stem}.{fmt}"
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            fig.savefig(tmp, format=fmt, dpi=150, bbox_inches="tight", metadata={"CreationDate": None} if fmt == "pdf" else None)
+            os.replace(tmp, path)
+            files.append(path.name)
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        return self._finish(stem, files, extra)
+
+    def save_json(self, obj, stem: str, *, extra: dict | None = None) -> list[Path]:
+        _atomic_text(self.out_dir / f"{stem}.json", json.dumps(obj, indent=1, default=str) + "\n")
+        return self._finish(stem, [f"{stem}.json"], extra)
+
+
+def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Artefacts:
+    """Validate a notebook's parameters and open its output folder.
+
+    Every notebook's first library call. ``schema`` adds notebook-specific
+    parameters to :data:`COMMON_PARAMS`; a parameter not in either is refused
+    (papermill only *warns* about a misspelt parameter, so this is where it
+    stops).
+    """
+    known = {**COMMON_PARAMS, **(schema or {})}
+    for name, value in params.items():
+        if name not in known:
+            raise UserInputError(f"notebook {notebook}: unknown parameter {name!r} (known: {', '.join(sorted(known))})")
+        known[name].check(value)
+    out = params.get("out_dir")
+    if out is None:
+        raise UserInputError(f"notebook {notebook}: parameter 'out_dir' is required")
+    out_dir = Path(out)
+    if not out_dir.is_absolute():
+        out_dir = REPO_ROOT / out_dir
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserInputError(f"cannot create {out_dir}: {exc.strerror or exc}") from None
+    if not os.access(out_dir, os.W_OK):
+        raise UserInputError(f"cannot write to {out_dir}")
+    return Artefacts(notebook, dict(params), out_dir)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _markdown(df, float_format: str) -> str:
+    def cell(v):
+        if isinstance(v, float):
+            return "" if v != v else float_format % v
+        return str(v)
+
+    cols = [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
