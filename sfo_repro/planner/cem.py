@@ -1,0 +1,139 @@
+"""Cross-entropy refinement with a small Gaussian-mixture EM (Dex-Net 4.0's
+cross-entropy policy, re-implemented from its public description).
+
+The loop is: draw seed samples, score them, keep the top ``elite_fraction``,
+fit a ``n_components`` Gaussian mixture to the elites, draw
+``n_gmm_samples`` new samples from it, score them, and repeat ``n_iterations``
+times. Every sample ever scored is returned, so the caller ranks the whole
+history (the best seed is never lost to an unlucky refit).
+
+Everything random goes through the ``rng`` argument; with the same inputs and
+generator state the result is bit-identical.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CemSettings:
+    """Constants of the cross-entropy loop.
+
+    n_seed_samples : samples in the initial, uniform round (Dex-Net's
+        policies use 200-250).
+    n_gmm_samples : samples drawn from the mixture per refinement round.
+    n_iterations : refinement rounds (Dex-Net: 3).
+    elite_fraction : top fraction of a round kept to refit the mixture
+        (Dex-Net: 0.25).
+    n_components : mixture components K (upper bound; fewer when there are
+        fewer elites than components).
+    em_iterations : EM steps per fit (the elites are few, EM converges fast).
+    em_tolerance : stop EM when the mean log-likelihood changes by less.
+    """
+
+    n_seed_samples: int = 250
+    n_gmm_samples: int = 100
+    n_iterations: int = 3
+    elite_fraction: float = 0.25
+    n_components: int = 3
+    em_iterations: int = 10
+    em_tolerance: float = 1e-4
+
+
+@dataclass(frozen=True)
+class Mixture:
+    """A Gaussian mixture. weights : (K,); means : (K, D); covariances :
+    (K, D, D)."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+
+def _log_gauss(x: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """(n, K) log densities of (n, D) points under K Gaussians."""
+    D = x.shape[1]
+    inv = np.linalg.inv(covs)  # (K, D, D)
+    _, logdet = np.linalg.slogdet(covs)
+    diff = x[None, :, :] - means[:, None, :]  # (K, n, D)
+    maha = np.einsum("kni,kij,knj->kn", diff, inv, diff)
+    return (-0.5 * (maha + logdet[:, None] + D * np.log(2 * np.pi))).T
+
+
+def fit_mixture(x: np.ndarray, n_components: int, covariance_floor: np.ndarray, rng: np.random.Generator,
+                settings: CemSettings = CemSettings()) -> Mixture:
+    """Fit a Gaussian mixture to points by EM.
+
+    x : (n, D) float64 points, n >= 1.
+    n_components : K; reduced to ``n`` when there are fewer points.
+    covariance_floor : (D,) float64 variances added to every component's
+        diagonal, so that a component fitted to one or two points stays a
+        usable search distribution (units of ``x`` squared).
+    rng : initialises the means (K distinct points drawn without replacement).
+    """
+    x = np.asarray(x, np.float64)
+    n, D = x.shape
+    K = max(1, min(int(n_components), n))
+    floor = np.diag(np.asarray(covariance_floor, np.float64))
+    means = x[rng.choice(n, size=K, replace=False)].copy()
+    spread = np.cov(x.T, bias=True).reshape(D, D) if n > 1 else np.zeros((D, D))
+    covs = np.repeat((spread + floor)[None], K, axis=0)
+    weights = np.full(K, 1.0 / K)
+    previous = -np.inf
+    for _ in range(settings.em_iterations):
+        logp = _log_gauss(x, means, covs) + np.log(weights)[None, :]
+        top = logp.max(axis=1, keepdims=True)
+        p = np.exp(logp - top)
+        total = p.sum(axis=1, keepdims=True)
+        resp = p / total  # (n, K)
+        nk = resp.sum(axis=0) + 1e-12
+        weights = nk / n
+        means = (resp.T @ x) / nk[:, None]
+        diff = x[None, :, :] - means[:, None, :]
+        covs = np.einsum("nk,kni,knj->kij", resp, diff, diff) / nk[:, None, None] + floor[None]
+        ll = float(np.mean(top[:, 0] + np.log(total[:, 0])))
+        if abs(ll - previous) < settings.em_tolerance:
+            break
+        previous = ll
+    return Mixture(weights / weights.sum(), means, covs)
+
+
+def sample_mixture(mixture: Mixture, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, D) float64 draws from the mixture."""
+    K, D = mixture.means.shape
+    comp = rng.choice(K, size=n, p=mixture.weights)
+    z = rng.standard_normal((n, D))
+    chol = np.linalg.cholesky(mixture.covariances)
+    return mixture.means[comp] + np.einsum("nij,nj->ni", chol[comp], z)
+
+
+def cross_entropy(seeds: np.ndarray, score: Callable[[np.ndarray], np.ndarray], covariance_floor: np.ndarray,
+                  rng: np.random.Generator, settings: CemSettings = CemSettings()) -> tuple[np.ndarray, np.ndarray]:
+    """Run the cross-entropy loop.
+
+    seeds : (n0, D) float64 initial samples (already drawn by the caller).
+    score : maps (n, D) samples to (n,) qualities; a quality <= 0 marks an
+        invalid sample, which is never an elite.
+    covariance_floor : (D,) variance floor of every mixture component.
+
+    Returns ``(samples, qualities)``: (N, D) and (N,), every sample scored,
+    in the order they were drawn (seeds first).
+    """
+    samples = [np.asarray(seeds, np.float64)]
+    qualities = [np.asarray(score(samples[0]), np.float64)]
+    for _ in range(settings.n_iterations):
+        x, q = samples[-1], qualities[-1]
+        valid = np.flatnonzero(q > 0)
+        if valid.size == 0:
+            break
+        n_elite = max(1, int(np.ceil(settings.elite_fraction * len(q))))
+        order = valid[np.argsort(-q[valid], kind="stable")][:n_elite]
+        mixture = fit_mixture(x[order], settings.n_components, covariance_floor, rng, settings)
+        new = sample_mixture(mixture, settings.n_gmm_samples, rng)
+        samples.append(new)
+        qualities.append(np.asarray(score(new), np.float64))
+    return np.concatenate(samples), np.concatenate(qualities)

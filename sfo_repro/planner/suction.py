@@ -1,0 +1,147 @@
+"""Analytic suction quality (a Dex-Net 3.0 / 4.0 stand-in), vectorised over
+candidate pixels.
+
+For a candidate pixel with world point ``p``:
+
+* the *disc* is every pixel whose world point lies within
+  ``cup_diameter / 2`` of ``p`` horizontally (the cup's footprint projected
+  along the vertical, which is the camera's viewing direction);
+* the disc is rejected (the cup would hang over an edge and could not seal)
+  when it, or the cup's footprint in pixels around the contact pixel
+  (radius ``cup_diameter / 2 * f / depth``), holds any floor / background
+  pixel or pixel without a valid depth, or runs off the image. The pixel
+  footprint catches edges whose neighbouring floor is occluded from the
+  camera, where no floor point falls inside the metric disc;
+* a plane is fitted to the disc's points (smallest principal axis of their
+  covariance); ``rms`` is the root-mean-square residual, metres, and the
+  surface normal ``n`` is the plane's normal turned toward the camera
+  (``n_z > 0``); the approach is ``-n``, into the surface;
+
+.. math::
+
+    q = \\underbrace{\\mathrm{clip}(1 - \\mathrm{rms} / s_p, 0, 1)}_{\\text{planarity}}
+        \\cdot \\underbrace{\\mathrm{clip}(1 - \\theta / \\theta_{max}, 0, 1)}_{\\text{approach angle}}
+        \\cdot \\underbrace{\\mathrm{clip}(1 - d / (k\\, r_{seg}), 0, 1)}_{\\text{centroid}}
+
+with ``theta = arccos(n_z)`` the approach angle from vertical,
+``s_p = planarity_scale``, ``theta_max = max_approach_angle``, ``d`` the
+horizontal distance of ``p`` to its segment's centroid and ``k r_seg`` the
+segment's size (see :class:`sfo_repro.planner.core.SegmentStats`). Each factor
+and ``q`` lie in [0, 1]; rejected discs get ``q = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sfo_repro.grippers import SuctionGripper
+
+if TYPE_CHECKING:  # pragma: no cover
+    from sfo_repro.planner.core import PlannerScene, SegmentStats
+
+
+@dataclass(frozen=True)
+class SuctionSettings:
+    """Constants of the suction quality.
+
+    planarity_scale : metres; a disc whose plane-fit RMS residual reaches this
+        scores 0 on planarity (2 mm: across the seam of a 5 mm step the 20 mm
+        cup's plane fit leaves about 1.2 mm RMS, planarity 0.4, and a 1 cm step
+        about 2 mm, planarity ~0; a 3 cm radius cylinder leaves about
+        a^2 / (8 R) = 0.4 mm, planarity 0.8; depth noise of 0.5 mm costs 0.25).
+    max_approach_angle : radians; approach angle from vertical that scores 0
+        (45 deg: the wrist of a top-down picker cannot tilt much further, and
+        a cup on a 45 deg face tends to slide off).
+    min_disc_points : a disc with fewer valid points has no reliable plane.
+    """
+
+    planarity_scale: float = 0.002
+    max_approach_angle: float = float(np.deg2rad(45.0))
+    min_disc_points: int = 6
+
+
+@dataclass(frozen=True)
+class SuctionEval:
+    """Suction evaluations of n candidate pixels.
+
+    quality : (n,) in [0, 1] (0 = rejected). pixel : (n, 2) int (row, col).
+    position : (n, 3) contact points, world, metres. approach : (n, 3) unit
+    vectors into the surface. rms : (n,) plane-fit residual, metres (inf when
+    rejected before the fit). angle : (n,) radians from vertical.
+    """
+
+    quality: np.ndarray
+    pixel: np.ndarray
+    position: np.ndarray
+    approach: np.ndarray
+    rms: np.ndarray
+    angle: np.ndarray
+
+
+def disc_offsets(scene: PlannerScene, gripper: SuctionGripper) -> np.ndarray:
+    """(m, 2) int pixel offsets that cover the cup's disc at the smallest
+    object depth of the scene (the largest the disc can look)."""
+    f = max(scene.intrinsics.fx, scene.intrinsics.fy)
+    radius_px = int(np.ceil(0.5 * gripper.cup_diameter * f / scene.min_depth))
+    d = np.arange(-radius_px, radius_px + 1)
+    dr, dc = np.meshgrid(d, d, indexing="ij")
+    keep = dr * dr + dc * dc <= radius_px * radius_px
+    return np.stack([dr[keep], dc[keep]], axis=1)
+
+
+def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGripper, pixels: np.ndarray,
+                     settings: SuctionSettings = SuctionSettings()) -> SuctionEval:
+    """Score suction contacts at integer pixels.
+
+    pixels : (n, 2) int (row, col), each an object pixel (the caller ensures it).
+    Returns a :class:`SuctionEval`; the formula is in the module docstring.
+    """
+    pixels = np.asarray(pixels, np.int64).reshape(-1, 2)
+    H, W = scene.object.shape
+    offsets = disc_offsets(scene, gripper)
+    rr = pixels[:, 0:1] + offsets[None, :, 0]
+    cc = pixels[:, 1:2] + offsets[None, :, 1]
+    inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
+    flat = np.clip(rr, 0, H - 1) * W + np.clip(cc, 0, W - 1)  # (n, m)
+    centre = scene.points[pixels[:, 0], pixels[:, 1]]  # (n, 3)
+    px, py, pz = (scene.points[..., k].ravel()[flat] for k in range(3))
+    radius = 0.5 * gripper.cup_diameter
+    dx, dy = px - centre[:, 0:1], py - centre[:, 1:2]
+    with np.errstate(invalid="ignore"):
+        in_disc = inside & (dx * dx + dy * dy <= radius * radius)
+    # the cup's footprint in pixels at the contact depth: where the floor next to an
+    # edge is occluded, no floor point falls in the metric disc, but these pixels show it
+    f = max(scene.intrinsics.fx, scene.intrinsics.fy)
+    radius_px = radius * f / scene.depth[pixels[:, 0], pixels[:, 1]]
+    near_px = (offsets[None, :, 0] ** 2 + offsets[None, :, 1] ** 2) <= (radius_px[:, None] ** 2)
+    off_image = (~inside & near_px).any(axis=1)
+    blocked = ~scene.object.ravel()[flat]  # floor, background or no depth
+    over_edge = (inside & (in_disc | near_px) & blocked).any(axis=1)
+    count = in_disc.sum(axis=1)
+    ok = ~(off_image | over_edge) & (count >= settings.min_disc_points)
+
+    safe = np.maximum(count, 1).astype(np.float64)
+    x = np.where(in_disc, dx, 0.0)
+    y = np.where(in_disc, dy, 0.0)
+    z = np.where(in_disc, pz - centre[:, 2:3], 0.0)
+    mx, my, mz = x.sum(1) / safe, y.sum(1) / safe, z.sum(1) / safe
+    cov = np.empty((len(pixels), 3, 3))
+    for i, (a, ma) in enumerate(((x, mx), (y, my), (z, mz))):
+        for j, (b, mb) in enumerate(((x, mx), (y, my), (z, mz))):
+            if j >= i:
+                cov[:, i, j] = cov[:, j, i] = (a * b).sum(1) / safe - ma * mb
+    cov[~ok] = np.eye(3)  # keep eigh finite on rejected rows
+    evals, evecs = np.linalg.eigh(cov)
+    normal = evecs[:, :, 0]
+    normal = normal * np.where(normal[:, 2] < 0, -1.0, 1.0)[:, None]
+    rms = np.where(ok, np.sqrt(np.clip(evals[:, 0], 0.0, None)), np.inf)
+    angle = np.arccos(np.clip(normal[:, 2], -1.0, 1.0))
+
+    q_plan = np.clip(1.0 - rms / settings.planarity_scale, 0.0, 1.0)
+    q_angle = np.clip(1.0 - angle / settings.max_approach_angle, 0.0, 1.0)
+    q_centroid = stats.centroid_term(pixels, centre[:, :2])
+    quality = np.where(ok, q_plan * q_angle * q_centroid, 0.0)
+    return SuctionEval(quality=quality, pixel=pixels, position=centre, approach=-normal, rms=rms, angle=angle)

@@ -1,0 +1,324 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from scenes import Cylinder, box_on_floor, render
+from sfo_repro.grippers import ParallelJaw, SuctionGripper
+from sfo_repro.planner import PlannerSettings, plan, plan_grasps, prepare
+from sfo_repro.planner.cem import CemSettings, cross_entropy, fit_mixture, sample_mixture
+from sfo_repro.planner.core import segment_stats
+from sfo_repro.planner.suction import evaluate_suction
+
+CUP = SuctionGripper("cup")
+JAW = ParallelJaw("jaw")  # 50 mm opening, friction 0.5
+BOTH = (CUP, JAW)
+PIXEL = 0.5 / 166.7  # metres per pixel on the floor
+
+
+def rng(seed=0):
+    return np.random.default_rng(seed)
+
+
+@pytest.fixture(scope="module")
+def narrow_box():
+    """3 x 8 x 4 cm box at the origin (narrow along world x)."""
+    return render([box_on_floor((0.03, 0.08, 0.04))])
+
+
+@pytest.fixture(scope="module")
+def heap():
+    g = np.random.default_rng(5)
+    prims = []
+    for i in range(10):
+        xy = tuple(g.uniform([-0.15, -0.1], [0.15, 0.1]))
+        if i % 3 == 0:
+            prims.append(Cylinder(xy, g.uniform(0.01, 0.03), g.uniform(0.02, 0.08)))
+        else:
+            prims.append(box_on_floor(tuple(g.uniform(0.02, 0.07, 3)), xy, yaw=g.uniform(0, np.pi), tilt=g.uniform(0, 0.3)))
+    return render(prims, noise=0.0005, rng=g)
+
+
+def all_grasps(result):
+    return [g for gs in result.values() for g in gs]
+
+
+# --- suction ---------------------------------------------------------------------------------
+
+
+def test_best_suction_is_top_face_centre_straight_down(narrow_box):
+    best = plan_grasps(narrow_box, [CUP], rng())["cup"][0]
+    x, y, z = best.position
+    assert np.hypot(x, y) < 0.004  # within ~1 pixel of the face centre
+    assert z == pytest.approx(0.04, abs=1e-4)
+    assert np.degrees(np.arccos(-best.approach[2])) < 2.0
+    assert 0.9 < best.quality <= 1.0
+
+
+def test_no_suction_on_floor_and_no_disc_over_an_edge():
+    obs = render([box_on_floor((0.06, 0.05, 0.03), xy=(0.05, -0.03))])
+    grasps = plan_grasps(obs, [CUP], rng(1))["cup"]
+    assert len(grasps) >= 3
+    r = CUP.cup_diameter / 2
+    for g in grasps:
+        x, y, z = g.position
+        assert z == pytest.approx(0.03, abs=1e-4)  # the top face, never the floor
+        # the whole cup footprint lies on the top face (one pixel of slack for the sampling)
+        assert abs(x - 0.05) <= 0.03 - r + PIXEL
+        assert abs(y + 0.03) <= 0.025 - r + PIXEL
+
+
+def test_suction_disc_over_an_edge_is_rejected_even_where_the_floor_is_occluded():
+    # box far right: the floor just beyond its +x edge is hidden from the camera
+    obs = render([box_on_floor((0.06, 0.06, 0.05), xy=(0.14, 0.0))])
+    scene = prepare(obs)
+    stats = segment_stats(scene, None)
+    P = scene.points
+    top = scene.object & (P[..., 2] > 0.049)
+    rows, cols = np.nonzero(top)
+    row = int(np.median(rows))
+    inner = cols.max() - 1  # 2 pixels (about 5 mm) inside the far +x edge
+    centre = int(np.median(cols))
+    q = evaluate_suction(scene, stats, CUP, np.array([[row, inner], [row, cols.min() + 1], [row, centre]])).quality
+    assert q[0] == 0.0 and q[1] == 0.0
+    assert q[2] > 0.5
+
+
+def test_tilted_surface_scores_lower_than_flat():
+    flat = plan_grasps(render([box_on_floor((0.06, 0.06, 0.03))]), [CUP], rng())["cup"][0]
+    tilted = plan_grasps(render([box_on_floor((0.06, 0.06, 0.03), tilt=np.radians(20))]), [CUP], rng())["cup"][0]
+    angle = np.degrees(np.arccos(-tilted.approach[2]))
+    assert angle == pytest.approx(20.0, abs=1.0)
+    # the approach-angle factor alone caps the tilted face at 1 - 20/45
+    assert tilted.quality <= 1 - 19.0 / 45 + 1e-9
+    assert tilted.quality < flat.quality
+
+
+# --- parallel jaw ----------------------------------------------------------------------------
+
+
+def test_jaw_closes_across_the_narrow_side(narrow_box):
+    grasps = plan_grasps(narrow_box, [JAW], rng())["jaw"]
+    assert grasps
+    best = grasps[0]
+    assert abs(best.axis[0]) > np.cos(np.radians(3))
+    assert best.axis[2] == 0.0 and best.approach == (0.0, 0.0, -1.0)
+    assert best.width == pytest.approx(0.03, abs=1.5 * PIXEL)
+    # mid-height of a 4 cm box: 0.04 - clip(0.5 * 0.04, 0.015, 0.03)
+    assert best.position[2] == pytest.approx(0.02, abs=1e-4)
+    assert np.hypot(*best.position[:2]) < 0.005
+    for g in grasps:  # closing along the 8 cm side never fits a 5 cm jaw
+        assert abs(g.axis[0]) >= np.cos(np.arctan(JAW.friction)) - 1e-9
+        assert g.width + 2 * 0.004 <= JAW.max_opening
+
+
+def test_jaw_axis_follows_a_rotated_box():
+    yaw = np.radians(30)
+    grasps = plan_grasps(render([box_on_floor((0.03, 0.08, 0.04), yaw=yaw)]), [JAW], rng())["jaw"]
+    narrow = np.array([np.cos(yaw), np.sin(yaw)])
+    assert abs(np.dot(grasps[0].axis[:2], narrow)) > np.cos(np.radians(5))
+
+
+def test_thin_object_grasp_height_respects_floor_margin():
+    best = plan_grasps(render([box_on_floor((0.03, 0.08, 0.012))]), [JAW], rng())["jaw"][0]
+    # 0.012 - 0.015 < 0.005: the fingertips stop at the floor margin
+    assert best.position[2] == pytest.approx(0.005, abs=1e-4)
+
+
+def test_no_jaw_grasp_on_a_box_wider_than_the_opening():
+    obs = render([box_on_floor((0.06, 0.07, 0.04))])
+    out = plan_grasps(obs, BOTH, rng())
+    assert out["jaw"] == []
+    assert out["cup"]  # the planner did see the box
+
+
+@pytest.mark.parametrize("gap, graspable", [(0.0, False), (0.006, False), (0.03, True)])
+def test_neighbour_box_blocks_the_fingers(gap, graspable):
+    # B sits on A's +x side, as tall as A and too big to grasp itself
+    a = box_on_floor((0.03, 0.08, 0.04))
+    b = box_on_floor((0.06, 0.08, 0.04), xy=(0.015 + gap + 0.03, 0.0))
+    grasps = plan_grasps(render([a, b]), [JAW], rng())["jaw"]
+    assert bool(grasps) == graspable
+    for g in grasps:
+        assert abs(g.position[0]) < 0.01  # on A
+
+
+def test_lower_neighbour_lets_the_fingers_pass():
+    a = box_on_floor((0.03, 0.08, 0.04))
+    b = box_on_floor((0.06, 0.08, 0.012), xy=(0.045, 0.0))  # touching, but below the 2 cm grasp height
+    grasps = plan_grasps(render([a, b]), [JAW], rng())["jaw"]
+    assert grasps and abs(grasps[0].position[0]) < 0.01
+
+
+# --- masks -----------------------------------------------------------------------------------
+
+
+def random_mask(g, shape):
+    coarse = g.random((shape[0] // 8 + 1, shape[1] // 8 + 1)) < 0.5
+    return np.kron(coarse, np.ones((8, 8), bool))[: shape[0], : shape[1]]
+
+
+def test_masked_pixels_are_never_returned(heap):
+    scene = prepare(heap)
+    shape = heap.depth.shape
+    seen = 0
+    for seed in range(12):
+        g = rng(100 + seed)
+        masks = {"cup": random_mask(g, shape), "jaw": random_mask(g, shape)}
+        out = plan(scene, BOTH, g, masks=masks)
+        for name, grasps in out.items():
+            for grasp in grasps:
+                assert not masks[name][grasp.pixel]
+                seen += 1
+    assert seen > 50
+
+
+def test_mask_over_every_object_pixel_leaves_nothing(heap):
+    scene = prepare(heap)
+    out = plan(scene, BOTH, rng(), masks={"cup": scene.object, "jaw": scene.object.copy()})
+    assert out == {"cup": [], "jaw": []}
+
+
+def test_masks_are_per_gripper(heap):
+    scene = prepare(heap)
+    order = (JAW, CUP)  # the jaw draws from the generator first
+    free = plan(scene, order, rng(3))
+    masked = plan(scene, order, rng(3), masks={"cup": scene.object})
+    assert masked["cup"] == []
+    assert masked["jaw"] == free["jaw"] and free["jaw"]
+
+
+def test_bad_masks_are_refused(narrow_box):
+    with pytest.raises(ValueError):
+        plan_grasps(narrow_box, BOTH, rng(), masks={"cup": np.zeros((3, 3), bool)})
+    with pytest.raises(ValueError):
+        plan_grasps(narrow_box, BOTH, rng(), masks={"nobody": np.zeros(narrow_box.depth.shape, bool)})
+
+
+# --- general ---------------------------------------------------------------------------------
+
+
+def test_empty_bin_gives_empty_lists():
+    assert plan_grasps(render([]), BOTH, rng()) == {"cup": [], "jaw": []}
+
+
+def test_qualities_ranking_count_and_spacing(heap):
+    settings = PlannerSettings()
+    out = plan_grasps(heap, BOTH, rng())
+    for name, grasps in out.items():
+        assert 0 < len(grasps) <= settings.max_candidates
+        q = [g.quality for g in grasps]
+        assert all(0.0 < v <= 1.0 for v in q)
+        assert q == sorted(q, reverse=True)
+        px = np.array([g.pixel for g in grasps], float)
+        d = np.hypot(*(px[:, None, :] - px[None, :, :]).transpose(2, 0, 1))
+        assert (d[np.triu_indices(len(px), 1)] > settings.dedup_radius).all()
+        for g in grasps:
+            assert g.gripper == name
+            assert np.linalg.norm(g.approach) == pytest.approx(1.0)
+
+
+def test_same_seed_same_candidates_different_seed_differs(heap):
+    a = plan_grasps(heap, BOTH, rng(7))
+    b = plan_grasps(heap, BOTH, rng(7))
+    c = plan_grasps(heap, BOTH, rng(8))
+    assert a == b
+    assert a != c
+
+
+def test_prepare_then_plan_equals_one_call(heap):
+    assert plan(prepare(heap), BOTH, rng(4)) == plan_grasps(heap, BOTH, rng(4))
+
+
+def test_planner_ignores_ground_truth_segmentation(heap):
+    blind = dataclasses.replace(heap, segmentation=None)
+    assert plan_grasps(blind, BOTH, rng(2)) == plan_grasps(heap, BOTH, rng(2))
+
+
+def test_segment_ids_are_copied(heap):
+    segments = np.where(heap.segmentation >= 0, heap.segmentation + 40, -1)
+    out = plan_grasps(heap, BOTH, rng(), segments=segments)
+    grasps = all_grasps(out)
+    assert grasps
+    for g in grasps:
+        sid = segments[g.pixel]
+        assert g.segment == (int(sid) if sid >= 0 else None)
+    assert any(g.segment is not None for g in grasps)
+
+
+def test_default_segments_are_connected_components():
+    obs = render([box_on_floor((0.05, 0.05, 0.03), xy=(-0.08, 0.0)), box_on_floor((0.05, 0.05, 0.03), xy=(0.08, 0.0))])
+    grasps = plan_grasps(obs, [CUP], rng())["cup"]
+    by_side = {int(np.sign(g.position[0])): g.segment for g in grasps}
+    assert set(by_side) == {-1, 1}
+    assert {by_side[-1], by_side[1]} == {0, 1}
+    for g in grasps:
+        assert g.segment == by_side[int(np.sign(g.position[0]))]
+
+
+def test_unlabelled_object_pixels_report_no_segment(narrow_box):
+    segments = np.full(narrow_box.depth.shape, -1)
+    grasps = all_grasps(plan_grasps(narrow_box, BOTH, rng(), segments=segments))
+    assert grasps and all(g.segment is None for g in grasps)
+
+
+# --- cross-entropy ---------------------------------------------------------------------------
+
+
+def test_mixture_fit_recovers_two_clusters():
+    g = rng(0)
+    x = np.concatenate([g.normal([0, 0], 0.5, (200, 2)), g.normal([20, 5], 0.5, (200, 2))])
+    mix = fit_mixture(x, 2, np.array([1e-3, 1e-3]), rng(1))
+    means = mix.means[np.argsort(mix.means[:, 0])]
+    assert np.allclose(means, [[0, 0], [20, 5]], atol=0.2)
+    assert np.allclose(mix.weights, 0.5, atol=0.05)
+
+
+def test_mixture_of_one_point_has_the_covariance_floor():
+    mix = fit_mixture(np.array([[3.0, 4.0]]), 3, np.array([2.0, 0.5]), rng())
+    assert mix.means.shape == (1, 2)
+    assert np.allclose(mix.covariances[0], np.diag([2.0, 0.5]))
+    draws = sample_mixture(mix, 4000, rng())
+    assert np.allclose(draws.var(axis=0), [2.0, 0.5], rtol=0.1)
+
+
+def test_cross_entropy_concentrates_on_the_optimum():
+    target = np.array([30.0, -10.0])
+
+    def score(x):
+        return np.exp(-np.sum((x - target) ** 2, axis=1) / 50.0)
+
+    seeds = rng(0).uniform(-50, 50, (250, 2))
+    settings = CemSettings()
+    x, q = cross_entropy(seeds, score, np.array([0.5, 0.5]), rng(1), settings)
+    assert len(x) == settings.n_seed_samples + settings.n_iterations * settings.n_gmm_samples
+    last = x[-settings.n_gmm_samples:]
+    assert np.linalg.norm(np.median(last, axis=0) - target) < 3.0
+    x2, q2 = cross_entropy(seeds, score, np.array([0.5, 0.5]), rng(1), settings)
+    assert np.array_equal(x, x2) and np.array_equal(q, q2)
+
+
+def test_suction_centroid_term_matches_hand_value():
+    # flat 8 x 8 cm face at the origin: RMS radius a / sqrt(6), size k = 2 times that
+    obs = render([box_on_floor((0.08, 0.08, 0.02))])
+    scene = prepare(obs)
+    stats = segment_stats(scene, None)
+    row, col = 59, 79 + 10
+    q = evaluate_suction(scene, stats, CUP, np.array([[row, col]])).quality[0]
+    x, y = scene.points[row, col, :2]
+    expected = 1 - np.hypot(x, y) / (2 * 0.08 / np.sqrt(6))
+    assert q == pytest.approx(expected, abs=0.03)
+
+
+@pytest.mark.parametrize("step, worst", [(0.005, 0.25), (0.010, 0.01)])
+def test_suction_across_a_step_loses_planarity(step, worst):
+    # two touching boxes, one `step` taller: the cup straddling the seam is not flat
+    low = box_on_floor((0.06, 0.08, 0.030), xy=(-0.03, 0.0))
+    high = box_on_floor((0.06, 0.08, 0.030 + step), xy=(0.03, 0.0))
+    scene = prepare(render([low, high]))
+    stats = segment_stats(scene, None)
+    ev = evaluate_suction(scene, stats, CUP, np.array([[59, 80], [59, 68]]))
+    assert ev.rms[0] > step / 6 and ev.quality[0] < worst
+    # away from the seam: flat, vertical, only the centroid term (the two boxes are one
+    # connected component centred on the seam) lowers the score
+    assert ev.rms[1] < 1e-4 and ev.angle[1] < 1e-3 and ev.quality[1] > 0.5
