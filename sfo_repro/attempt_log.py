@@ -1,0 +1,668 @@
+"""The attempt log: one row per grasp attempt, for simulated runs (Parquet) and
+for users' physical trials (CSV) alike.
+
+The column table :data:`COLUMNS` is the single source of truth: the validator,
+:func:`column_table_markdown` (for the README) and :func:`template_csv` (the
+physical-trial template) all derive from it.
+
+A *trial* is one heap, identified by ``(source, env, policy, trial)``; inside
+it ``attempt`` counts 1, 2, ... in execution order. Metrics
+(:mod:`sfo_repro.metrics`) only ever see logs that passed :func:`read_attempt_log`.
+
+Problems are reported as ``FILE:LINE: column 'name': what is wrong (got 'value')``,
+every problem at once, with the CSV header as line 1 (the first data row is
+line 2; a quoted field holding a newline spans several lines and the row is
+reported at the line where it starts). Parquet files have no lines: the row's
+index + 2 stands in, so that the numbering matches the same log saved as CSV.
+
+Choices the paper leaves open (pinned by ``tests/test_attempt_log.py``):
+
+- Duplicate and gap checks key on ``(env, policy, trial, attempt)`` when the
+  file has an ``env`` column, because trials are told apart by env too.
+- Blank lines and rows whose every field is empty (spreadsheet exports) are
+  skipped; they do not count as rows but do count as lines.
+- Header names are stripped of surrounding whitespace and matched exactly
+  (case-sensitive); a header cell that is empty in the header and on every
+  row (a trailing comma) is dropped.
+- Every cell is stripped; an empty cell in an optional column means "unknown".
+- ``n_objects`` must be the same on every row of a trial; a row that leaves it
+  empty while another row of the trial gives it counts as varying.
+- ``failure_mode`` is free text (a physical user may use their own taxonomy);
+  it must be empty on a successful attempt.
+- A file is read as Parquet when its name ends in ``.parquet`` or ``.pq``,
+  otherwise as UTF-8 CSV (a byte-order mark is accepted).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from sfo_repro.errors import LogFormatError, UserInputError
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of the attempt log.
+
+    name : header name, exact.
+    type : ``"str"``, ``"int"``, ``"float"`` or ``"bool"``.
+    required : every log must have it, and no cell of it may be empty.
+    meaning : one sentence, units included.
+    minimum : smallest allowed value (numbers only); ``strict`` makes it exclusive.
+    nonempty : a string column whose cells may not be empty.
+    group : ``"core"`` (required), ``"physical"`` (optional, in the physical
+        template) or ``"sim"`` (written by the simulator).
+    example : the template's example cells, one per example row.
+    """
+
+    name: str
+    type: str
+    required: bool
+    meaning: str
+    minimum: float | None = None
+    strict: bool = False
+    nonempty: bool = False
+    group: str = "physical"
+    example: tuple[str, ...] = ()
+
+    @property
+    def type_text(self) -> str:
+        """Human-readable type with its range, e.g. ``int >= 0``."""
+        if self.type == "bool":
+            return "bool (1/0, true/false, yes/no)"
+        if self.minimum is None:
+            return "non-empty str" if self.nonempty else self.type
+        op = ">" if self.strict else ">="
+        low = int(self.minimum) if float(self.minimum).is_integer() else self.minimum
+        return f"{self.type} {op} {low}"
+
+
+#: The attempt-log format. Order = the template's column order.
+COLUMNS: tuple[Column, ...] = (
+    Column("policy", "str", True, "policy name (markov, cluster, cache, circle, swap, or your own label)",
+           nonempty=True, group="core", example=("markov", "markov", "markov", "swap")),
+    Column("trial", "int", True, "heap index; one heap (bin fill) is one trial",
+           minimum=0, group="core", example=("0", "0", "0", "0")),
+    Column("attempt", "int", True, "1, 2, ... in execution order within the trial, no gaps",
+           minimum=1, group="core", example=("1", "2", "3", "1")),
+    Column("success", "bool", True, "the attempt lifted an object out of the bin (any case accepted)",
+           group="core", example=("0", "0", "1", "1")),
+    Column("env", "str", False, "environment / setup label; trials are told apart by (env, policy, trial)",
+           example=("physical",) * 4),
+    Column("gripper", "str", False, "gripper that executed the attempt",
+           example=("suction", "suction", "jaw", "suction")),
+    Column("duration_s", "float", False,
+           "seconds the attempt took (planning + execution); a trial's T is their sum. Without it pass --t-pick",
+           minimum=0.0, strict=True, example=("12", "12", "12", "12")),
+    Column("n_objects", "int", False, "objects in the heap when the trial started, the same on every row; gives POSP",
+           minimum=1, example=("12", "12", "12", "12")),
+    Column("heap", "str", False, "label of the heap / object set", example=("sfo12",) * 4),
+    Column("object", "str", False, "object the gripper was aimed at",
+           example=("sponge", "sponge", "sponge", "mug")),
+    Column("failure_mode", "str", False, "why a failed attempt failed (e.g. Table I's taxonomy); empty on a success",
+           example=("porous_surface", "porous_surface", "", "")),
+    Column("notes", "str", False, "free text", example=("", "", "picked with the jaw", "")),
+    Column("seed", "int", False, "root seed of the simulated run", minimum=0, group="sim"),
+    Column("x", "float", False, "grasp point x, world frame, metres", group="sim"),
+    Column("y", "float", False, "grasp point y, world frame, metres", group="sim"),
+    Column("z", "float", False, "grasp point z, world frame, metres (bin floor at 0)", group="sim"),
+    Column("quality", "float", False, "planner's predicted grasp quality (nominally 0 to 1)", group="sim"),
+    Column("pixel_row", "int", False, "image row of the grasp point, pixels", minimum=0, group="sim"),
+    Column("pixel_col", "int", False, "image column of the grasp point, pixels", minimum=0, group="sim"),
+    Column("plan_s", "float", False, "planning time of the attempt, seconds (modelled)", minimum=0.0, group="sim"),
+    Column("exec_s", "float", False, "execution time of the attempt, seconds (modelled)", minimum=0.0, group="sim"),
+    Column("wall_s", "float", False, "wall-clock seconds the simulator spent on the attempt", minimum=0.0, group="sim"),
+    Column("end_reason", "str", False, "why the trial ended (e.g. bin empty, 20 failures in a row, no grasp)",
+           group="sim"),
+)
+
+COLUMN_BY_NAME: dict[str, Column] = {c.name: c for c in COLUMNS}
+REQUIRED_COLUMNS: tuple[str, ...] = tuple(c.name for c in COLUMNS if c.required)
+#: Identify one trial after :func:`load_logs`.
+TRIAL_KEYS: tuple[str, ...] = ("source", "env", "policy", "trial")
+PARQUET_SUFFIXES: tuple[str, ...] = (".parquet", ".pq")
+
+_TRUE = ("1", "true", "yes")
+_FALSE = ("0", "false", "no")
+_BOOL_WORDS = {**{w: True for w in _TRUE}, **{w: False for w in _FALSE}}
+_FILE = "(file)"  # column name of problems about the file as a whole
+
+
+def column_table_markdown() -> str:
+    """The column table as a Markdown table (name, type, required?, meaning)."""
+    lines = ["| column | type | required | meaning |", "|---|---|---|---|"]
+    for c in COLUMNS:
+        extra = " (simulated logs)" if c.group == "sim" else ""
+        lines.append(f"| `{c.name}` | {c.type_text} | {'yes' if c.required else 'no'} | {c.meaning}{extra} |")
+    return "\n".join(lines) + "\n"
+
+
+def template_csv() -> str:
+    """A physical-trial CSV template: the required and physical columns, with
+    example rows (three attempts of one Markov trial, one swap attempt)."""
+    cols = [c for c in COLUMNS if c.group in ("core", "physical")]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow([c.name for c in cols])
+    for i in range(len(cols[0].example)):
+        writer.writerow([c.example[i] for c in cols])
+    return buf.getvalue()
+
+
+def write_template(path: str | os.PathLike) -> Path:
+    """Write :func:`template_csv` to ``path``; an existing file is never replaced."""
+    path = Path(path)
+    if path.exists():
+        raise UserInputError(f"{path} already exists; not overwriting it")
+    path.write_text(template_csv(), encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------
+# problems
+
+
+def _show(value) -> str:
+    """A cell as it appears in a problem line: one line, no surrounding quotes."""
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return ""
+    text = str(value)
+    return text.replace("\r", "\\r").replace("\n", "\\n")
+
+
+class _Problems:
+    """Collects ``(line, column position, text)`` and renders them sorted."""
+
+    def __init__(self, file: str, header: Sequence[str] = ()):
+        self.file = file
+        self.order = {name: i for i, name in enumerate(header)}
+        self.items: list[tuple[int, int, str]] = []
+
+    def add(self, line: int, column: str, what: str, got) -> None:
+        text = f"{self.file}:{line}: column '{column}': {what} (got '{_show(got)}')"
+        self.items.append((int(line), self.order.get(column, -1), text))
+
+    def lines(self) -> list[str]:
+        return [t for _, _, t in sorted(self.items, key=lambda item: (item[0], item[1]))]
+
+
+# ---------------------------------------------------------------------------
+# reading raw tables
+
+
+@dataclass(frozen=True, eq=False)
+class _RawTable:
+    """A log as read, before parsing. ``frame`` holds the cells (strings for
+    CSV, typed for Parquet); ``lines`` (n,) int64 the line of each row."""
+
+    frame: pd.DataFrame
+    lines: np.ndarray
+    header: tuple[str, ...]
+
+
+def _is_parquet(path: Path) -> bool:
+    return path.suffix.lower() in PARQUET_SUFFIXES
+
+
+def _read_csv_raw(path: Path, out: _Problems) -> _RawTable | None:
+    data = path.read_bytes()
+    if len(data) == 0:
+        out.add(1, REQUIRED_COLUMNS[0], "the file is empty (0 bytes); the header must name "
+                + ", ".join(REQUIRED_COLUMNS), "")
+        return None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        out.add(1, _FILE, f"not UTF-8 text (byte {exc.start})", "")
+        return None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header_row = next(reader)
+    except StopIteration:  # only whitespace/newlines
+        out.add(1, REQUIRED_COLUMNS[0], "no header line", "")
+        return None
+    header_line_text = ",".join(header_row)
+    header = [h.strip() for h in header_row]
+    out.order = {name: i for i, name in enumerate(header)}
+
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    previous_end = reader.line_num
+    for row in reader:
+        start, previous_end = previous_end + 1, reader.line_num
+        if not any(cell.strip() for cell in row):
+            continue  # blank line or a spreadsheet's empty row
+        if len(row) != len(header):
+            if len(row) < len(header):
+                missing = header[len(row)]
+                out.add(start, missing, f"the row has {len(row)} fields but the header has {len(header)}",
+                        ",".join(row))
+            else:
+                out.add(start, f"#{len(header) + 1}",
+                        f"the row has {len(row)} fields but the header has {len(header)}",
+                        ",".join(row[len(header):]))
+            continue
+        rows.append(row)
+        lines.append(start)
+
+    columns = {}
+    for j, name in enumerate(header):
+        values = [r[j] for r in rows]
+        if name == "":
+            if any(v.strip() for v in values):
+                out.add(1, f"#{j + 1}", "the header cell is empty but rows have values there", header_line_text)
+            continue
+        if name in columns:
+            first = header.index(name) + 1
+            out.add(1, name, f"appears twice in the header (fields {first} and {j + 1})", header_line_text)
+            continue
+        columns[name] = values
+    _check_header(list(columns), header_line_text, out)
+    if not rows and not out.items:
+        out.add(1, REQUIRED_COLUMNS[0], "the header has no attempt rows after it", header_line_text)
+    frame = pd.DataFrame({k: pd.Series(v, dtype=object) for k, v in columns.items()})
+    return _RawTable(frame, np.asarray(lines, dtype=np.int64), tuple(columns))
+
+
+def _check_header(names: list[str], header_text: str, out: _Problems) -> None:
+    for name in REQUIRED_COLUMNS:
+        if name not in names:
+            hint = " (is the file ';'-separated? use ',')" if ";" in header_text else ""
+            out.add(1, name, f"required column missing from the header{hint}", header_text)
+
+
+def _read_parquet_raw(path: Path, out: _Problems) -> _RawTable | None:
+    if path.stat().st_size == 0:
+        out.add(1, REQUIRED_COLUMNS[0], "the file is empty (0 bytes)", "")
+        return None
+    import pyarrow.parquet as pq
+
+    try:
+        frame = pq.read_table(path).to_pandas()
+    except Exception as exc:  # noqa: BLE001 -- any reader failure is a format problem
+        out.add(1, _FILE, f"not a readable Parquet file ({type(exc).__name__}: {exc})", "")
+        return None
+    frame = frame.reset_index(drop=True)
+    header = tuple(str(c) for c in frame.columns)
+    frame.columns = list(header)
+    out.order = {name: i for i, name in enumerate(header)}
+    _check_header(list(header), ",".join(header), out)
+    if len(frame) == 0 and not out.items:
+        out.add(1, REQUIRED_COLUMNS[0], "the table has no attempt rows", ",".join(header))
+    return _RawTable(frame, np.arange(len(frame), dtype=np.int64) + 2, header)
+
+
+# ---------------------------------------------------------------------------
+# parsing cells
+
+
+def _text(raw: pd.Series) -> pd.Series:
+    """Cells as stripped strings ('' for missing)."""
+    return raw.astype(object).where(raw.notna(), "").astype(str).str.strip()
+
+
+def _numbers(raw: pd.Series) -> tuple[np.ndarray, np.ndarray]:
+    """(values float64 with NaN where unparseable or missing, missing bool)."""
+    if pd.api.types.is_bool_dtype(raw.dtype) or pd.api.types.is_numeric_dtype(raw.dtype):
+        values = raw.astype("float64").to_numpy()
+        return values, np.isnan(values)
+    text = _text(raw)
+    missing = (text == "").to_numpy()
+    values = pd.to_numeric(text.where(~missing), errors="coerce").to_numpy(dtype=np.float64)
+    return values, missing
+
+
+def _parse(col: Column, raw: pd.Series, lines: np.ndarray, out: _Problems) -> tuple[np.ndarray, np.ndarray]:
+    """Parse one column; report bad cells. Returns (values, ok) where ``ok``
+    marks cells that hold a valid, non-missing value.
+
+    values : (n,) object (str), float64 (int, float) or bool.
+    """
+    n = len(raw)
+    if col.type == "str":
+        text = _text(raw)
+        values = text.to_numpy(dtype=object)
+        ok = (text != "").to_numpy()
+        bad_missing = ~ok if (col.required or col.nonempty) else np.zeros(n, bool)
+        for i in np.flatnonzero(bad_missing):
+            out.add(lines[i], col.name, "empty; every row needs a value", raw.iloc[i])
+        return values, ok
+
+    if col.type == "bool":
+        if pd.api.types.is_bool_dtype(raw.dtype):
+            values = raw.to_numpy(dtype=bool)
+            return values, np.ones(n, bool)
+        if pd.api.types.is_numeric_dtype(raw.dtype):
+            num = raw.astype("float64").to_numpy()
+            missing = np.isnan(num)
+            mapped = np.where(num == 1, 1.0, np.where(num == 0, 0.0, np.nan))
+        else:
+            text = _text(raw)
+            missing = (text == "").to_numpy()
+            mapped = text.str.lower().map(_BOOL_WORDS).astype("float64").to_numpy()
+        bad = ~missing & np.isnan(mapped)
+        for i in np.flatnonzero(bad):
+            out.add(lines[i], col.name, "not a yes/no value; use 1/0, true/false or yes/no", raw.iloc[i])
+        if col.required:
+            for i in np.flatnonzero(missing):
+                out.add(lines[i], col.name, "empty; every row needs a value", raw.iloc[i])
+        ok = ~np.isnan(mapped)
+        return np.where(ok, mapped == 1.0, False), ok
+
+    values, missing = _numbers(raw)
+    finite = np.isfinite(values)
+    if col.type == "int":
+        bad_type = ~missing & ~(finite & (values == np.floor(np.where(finite, values, 0.0))))
+        kind = "not a whole number"
+    else:
+        bad_type = ~missing & ~finite
+        kind = "not a finite number"
+    for i in np.flatnonzero(bad_type):
+        out.add(lines[i], col.name, kind, raw.iloc[i])
+    ok = ~missing & ~bad_type
+    if col.minimum is not None:
+        with np.errstate(invalid="ignore"):
+            low = values <= col.minimum if col.strict else values < col.minimum
+        bad_range = ok & low
+        for i in np.flatnonzero(bad_range):
+            out.add(lines[i], col.name, f"must be {col.type_text.split(' ', 1)[1]}", raw.iloc[i])
+        ok &= ~bad_range
+    if col.required:
+        for i in np.flatnonzero(missing):
+            out.add(lines[i], col.name, "empty; every row needs a value", raw.iloc[i])
+    return values, ok
+
+
+# ---------------------------------------------------------------------------
+# cross-row checks
+
+
+def _trial_text(env: str, policy: str, trial: int) -> str:
+    where = f"env '{env}', " if env else ""
+    return f"trial ({where}policy '{policy}', trial {trial})"
+
+
+def _cross_row_checks(parsed: dict[str, np.ndarray], ok: dict[str, np.ndarray], lines: np.ndarray,
+                      raw: pd.DataFrame, out: _Problems) -> None:
+    keyed = ok["policy"] & ok["trial"] & ok["attempt"]
+    n = len(lines)
+    env = parsed["env"] if "env" in parsed else np.full(n, "", dtype=object)
+    t = pd.DataFrame({
+        "env": env, "policy": parsed["policy"], "trial": parsed["trial"], "attempt": parsed["attempt"],
+        "line": lines, "pos": np.arange(n),
+    })[keyed]
+    if t.empty:
+        return
+    t["trial"] = t["trial"].astype(np.int64)
+    t["attempt"] = t["attempt"].astype(np.int64)
+    tkeys = ["env", "policy", "trial"]
+
+    # duplicates: report every repeat, naming the first line
+    dup = t.duplicated(tkeys + ["attempt"], keep=False)
+    if dup.any():
+        for _, g in t[dup].sort_values("line").groupby(tkeys + ["attempt"], sort=False):
+            first = int(g["line"].iloc[0])
+            for line, pos in zip(g["line"].iloc[1:], g["pos"].iloc[1:]):
+                e, p, tr, a = g.iloc[0][["env", "policy", "trial", "attempt"]]
+                out.add(line, "attempt", f"attempt {a} of {_trial_text(e, p, tr)} appears twice, "
+                        f"on lines {first} and {int(line)}", raw["attempt"].iloc[pos])
+
+    # gaps in numbering (each attempt number counted once)
+    u = t.drop_duplicates(tkeys + ["attempt"]).sort_values(tkeys + ["attempt"], kind="stable")
+    prev = u.groupby(tkeys, sort=False)["attempt"].shift(1)
+    first_row = prev.isna().to_numpy()
+    a = u["attempt"].to_numpy()
+    prev_a = prev.fillna(0).to_numpy(dtype=np.int64)
+    bad_start = first_row & (a != 1)
+    bad_jump = ~first_row & (a != prev_a + 1)
+    for i in np.flatnonzero(bad_start | bad_jump):
+        row = u.iloc[i]
+        trial = _trial_text(row["env"], row["policy"], row["trial"])
+        if bad_start[i]:
+            what = f"numbering of {trial} starts at {a[i]}, not 1"
+        else:
+            missing = f"{prev_a[i] + 1}" if a[i] == prev_a[i] + 2 else f"{prev_a[i] + 1}..{a[i] - 1}"
+            what = f"attempt {missing} of {trial} missing (jumps from {prev_a[i]} to {a[i]})"
+        out.add(row["line"], "attempt", what, raw["attempt"].iloc[row["pos"]])
+
+    # n_objects constant within a trial (reference: the trial's first line)
+    if "n_objects" in parsed:
+        nobj = np.where(ok["n_objects"], parsed["n_objects"], np.nan)
+        t["n_objects"] = nobj[t["pos"].to_numpy()]
+        by_line = t.sort_values("line", kind="stable")
+        ref = by_line.groupby(tkeys, sort=False)[["n_objects", "line"]].transform("first")
+        differs = ~((by_line["n_objects"] == ref["n_objects"]) |
+                    (by_line["n_objects"].isna() & ref["n_objects"].isna()))
+        # a cell that failed to parse was reported already
+        parsed_or_empty = ok["n_objects"][by_line["pos"].to_numpy()] | (
+            _text(raw["n_objects"]).to_numpy()[by_line["pos"].to_numpy()] == "")
+        for i in np.flatnonzero(differs.to_numpy() & parsed_or_empty):
+            row = by_line.iloc[i]
+            r = ref.iloc[i]
+            ref_value = "empty" if np.isnan(r["n_objects"]) else str(int(r["n_objects"]))
+            out.add(row["line"], "n_objects",
+                    f"varies within {_trial_text(row['env'], row['policy'], row['trial'])}: "
+                    f"{ref_value} on line {int(r['line'])}", raw["n_objects"].iloc[row["pos"]])
+
+        # more successes than objects (reported at the first excess success)
+        if ok["success"].any():
+            s = t.assign(success=np.where(ok["success"], parsed["success"], False)[t["pos"].to_numpy()])
+            s = s.sort_values(tkeys + ["attempt", "line"], kind="stable")
+            s["cum"] = s.groupby(tkeys, sort=False)["success"].cumsum()
+            s["limit"] = s.groupby(tkeys, sort=False)["n_objects"].transform("first")
+            over = s["success"] & (s["cum"] == s["limit"] + 1)
+            for _, row in s[over].iterrows():
+                total = int(s.loc[(s["env"] == row["env"]) & (s["policy"] == row["policy"]) &
+                                  (s["trial"] == row["trial"]), "success"].sum())
+                out.add(row["line"], "success",
+                        f"{_trial_text(row['env'], row['policy'], row['trial'])} has {total} successes, "
+                        f"more than n_objects = {int(row['limit'])}", raw["success"].iloc[row["pos"]])
+
+
+def _failure_mode_check(parsed, ok, lines, raw, out) -> None:
+    if "failure_mode" not in parsed:
+        return
+    bad = ok["success"] & parsed["success"].astype(bool) & ok["failure_mode"]
+    for i in np.flatnonzero(bad):
+        out.add(lines[i], "failure_mode", "set on a successful attempt (leave it empty)",
+                raw["failure_mode"].iloc[i])
+
+
+# ---------------------------------------------------------------------------
+# the public reading API
+
+
+def _typed_frame(raw: _RawTable, parsed: dict[str, np.ndarray]) -> pd.DataFrame:
+    """The validated log with normalised dtypes (known columns typed, unknown
+    ones as read)."""
+    frame = raw.frame.copy()
+    for name, values in parsed.items():
+        col = COLUMN_BY_NAME[name]
+        if col.type == "bool":
+            frame[name] = values.astype(bool)
+        elif col.type == "int":
+            gaps = np.isnan(values)
+            frame[name] = (values.astype(np.int64) if not gaps.any()
+                           else pd.arrays.IntegerArray(np.where(gaps, 0, values).astype(np.int64), gaps))
+        elif col.type == "float":
+            frame[name] = values.astype(np.float64)
+        else:
+            frame[name] = pd.Series(values, dtype=object).where(lambda s: s != "", None)
+    if "policy" in frame:
+        frame["policy"] = frame["policy"].astype(str)
+    frame["env"] = frame["env"].fillna("").astype(str) if "env" in frame else ""
+    return frame
+
+
+def _read(path: Path, parquet: bool | None = None) -> tuple[pd.DataFrame | None, list[str], np.ndarray]:
+    """(typed frame or None, problems, lines). ``parquet=None`` decides by suffix."""
+    out = _Problems(str(path))
+    parquet = _is_parquet(path) if parquet is None else parquet
+    raw = _read_parquet_raw(path, out) if parquet else _read_csv_raw(path, out)
+    if raw is None or any(name not in raw.frame for name in REQUIRED_COLUMNS):
+        return None, out.lines(), np.zeros(0, np.int64)
+    parsed, ok = {}, {}
+    for name in raw.frame.columns:
+        if name in COLUMN_BY_NAME:
+            parsed[name], ok[name] = _parse(COLUMN_BY_NAME[name], raw.frame[name], raw.lines, out)
+    _cross_row_checks(parsed, ok, raw.lines, raw.frame, out)
+    _failure_mode_check(parsed, ok, raw.lines, raw.frame, out)
+    problems = out.lines()
+    if problems:
+        return None, problems, raw.lines
+    return _typed_frame(raw, parsed), [], raw.lines
+
+
+def _existing_file(path) -> Path:
+    path = Path(path)
+    if not path.exists():
+        raise UserInputError(f"{path}: no such file")
+    if path.is_dir():
+        raise UserInputError(f"{path} is a directory, expected a CSV or Parquet file")
+    return path
+
+
+def read_attempt_log(path: str | os.PathLike) -> pd.DataFrame:
+    """Read and validate one attempt log (CSV or Parquet).
+
+    Returns a DataFrame with one row per attempt, in file order: ``policy``
+    str, ``trial`` / ``attempt`` int64, ``success`` bool, ``env`` str ('' when
+    the file has none), other known columns typed (int columns with empty
+    cells as pandas ``Int64``), unknown columns as read. The file is never
+    modified.
+
+    Raises :class:`~sfo_repro.errors.LogFormatError` listing every problem,
+    :class:`~sfo_repro.errors.UserInputError` if the path does not exist.
+    """
+    frame, problems, _ = _read(_existing_file(path))
+    if problems:
+        raise LogFormatError(problems)
+    return frame
+
+
+def _log_files(path: Path) -> list[Path]:
+    """A file, or the Parquet files under a directory (recursively, skipping
+    names that start with '.' or end in '.tmp')."""
+    if not path.exists():
+        raise UserInputError(f"{path}: no such file or directory")
+    if not path.is_dir():
+        return [path]
+    files = sorted(p for p in path.rglob("*.parquet")
+                   if p.is_file() and not p.name.startswith(".") and not p.name.endswith(".tmp"))
+    if not files:
+        raise UserInputError(f"{path}: the directory holds no .parquet attempt logs")
+    return files
+
+
+def validate_files(paths: Iterable[str | os.PathLike]) -> list[str]:
+    """Every problem of every file (directories: their Parquet files), as
+    ``FILE:LINE: column 'name': what is wrong (got 'value')`` lines; an empty
+    list means all files are valid."""
+    problems: list[str] = []
+    for path in paths:
+        for file in _log_files(Path(path)):
+            problems.extend(_read(file)[1])
+    return problems
+
+
+def summarize_file(path: str | os.PathLike) -> tuple[int, int]:
+    """(number of trials, number of attempts) of a valid log file or run directory."""
+    frame = load_logs([path])
+    return int(frame.groupby(list(TRIAL_KEYS), sort=False).ngroups), len(frame)
+
+
+def _split_trials(placed) -> list[str]:
+    """Problems for attempts that occur in two files of one directory."""
+    keys = ["env", "policy", "trial", "attempt"]
+    allrows = pd.concat([f[keys].assign(_file=str(file), _line=lines) for file, f, lines in placed],
+                        ignore_index=True)
+    dup = allrows.duplicated(keys, keep=False)
+    out = []
+    for _, g in allrows[dup].groupby(keys, sort=False):
+        first_file, first_line = g["_file"].iloc[0], int(g["_line"].iloc[0])
+        env, policy, trial, attempt = g.iloc[0][keys]
+        for file, line in zip(g["_file"].iloc[1:], g["_line"].iloc[1:]):
+            out.append(f"{file}:{int(line)}: column 'attempt': attempt {attempt} of "
+                       f"{_trial_text(env, policy, trial)} is also on {first_file}:{first_line} (got '{attempt}')")
+    return out
+
+
+def load_logs(paths: Iterable[str | os.PathLike]) -> pd.DataFrame:
+    """Read, validate and concatenate attempt logs.
+
+    paths : CSV files, Parquet files, and directories (a run's ``--out``: every
+        ``*.parquet`` under it, recursively, ignoring names that start with
+        ``.`` or end in ``.tmp``).
+
+    Returns one row per attempt with a ``source`` column (the file for a file
+    input, the directory for a directory input), ``env`` ('' when absent),
+    ``success`` bool, sorted by ``(source, env, policy, trial, attempt)``
+    whatever the input order, index 0..n-1. Raises
+    :class:`~sfo_repro.errors.LogFormatError` with every problem of every file
+    (including the same attempt of a trial in two files of one directory).
+    """
+    frames, problems = [], []
+    for path in paths:
+        path = Path(path)
+        placed = []  # (file, frame, lines) of a directory, to find a trial split over two files
+        for file in _log_files(path):
+            frame, file_problems, lines = _read(file)
+            problems.extend(file_problems)
+            if frame is None:
+                continue
+            placed.append((file, frame, lines))
+            frames.append(frame.assign(source=str(path)))
+        if path.is_dir() and len(placed) > 1:
+            problems.extend(_split_trials(placed))
+    if problems:
+        raise LogFormatError(problems)
+    if not frames:
+        raise UserInputError("no attempt logs given")
+    df = pd.concat(frames, ignore_index=True, sort=False)
+    df["success"] = df["success"].astype(bool)
+    df["trial"] = df["trial"].astype(np.int64)
+    df["attempt"] = df["attempt"].astype(np.int64)
+    df["env"] = df["env"].fillna("").astype(str)
+    df["policy"] = df["policy"].astype(str)
+    df["source"] = df["source"].astype(str)
+    df = df.sort_values(list(TRIAL_KEYS) + ["attempt"], kind="stable").reset_index(drop=True)
+    front = list(TRIAL_KEYS) + ["attempt", "success"]
+    return df[front + [c for c in df.columns if c not in front]]
+
+
+def write_parquet(df: pd.DataFrame, path: str | os.PathLike, *, overwrite: bool = False,
+                  validate: bool = True) -> Path:
+    """Write an attempt log as Parquet, atomically (a temporary file in the same
+    directory, then :func:`os.replace`), so readers never see half a file.
+
+    overwrite : replace an existing ``path``; otherwise an existing file is an error.
+    validate : check the written file with the same validator as users' logs
+        and remove it (raising :class:`LogFormatError`) if it does not pass.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise UserInputError(f"{path} already exists; not overwriting it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
+        if validate:
+            problems = [p.replace(str(tmp), str(path), 1) for p in _read(tmp, parquet=True)[1]]
+            if problems:
+                raise LogFormatError(problems)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
