@@ -1,7 +1,9 @@
 """Object sets: ``sfo`` (1929 synthetic objects) and ``egad`` (100 EGAD-style
 adversarial objects), generated deterministically, cached on disk, never
-downloaded. See :mod:`sfo_repro.objects.model` for the record."""
+downloaded. See :mod:`sfo_repro.objects.model` for the record and
+:mod:`sfo_repro.objects.sets` for loading, caching and hashing."""
 
-from sfo_repro.objects.model import ObjectModel, ObjectSet
+from sfo_repro.objects.model import ObjectModel, ObjectSet, make_object
+from sfo_repro.objects.sets import GENERATOR_VERSION, SET_NAMES, load_object_set
 
-__all__ = ["ObjectModel", "ObjectSet"]
+__all__ = ["ObjectModel", "ObjectSet", "make_object", "load_object_set", "GENERATOR_VERSION", "SET_NAMES"]

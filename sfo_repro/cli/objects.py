@@ -1,0 +1,119 @@
+"""``sfo-repro objects``: inspect and export the object sets."""
+
+from __future__ import annotations
+
+import argparse
+
+SET_CHOICES_HELP = "object set: 'sfo' (1929 synthetic SFOs) or 'egad' (100 EGAD-style adversarial objects)"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "objects",
+        help="inspect or export the object sets (sfo, egad)",
+        description="Inspect or export the generated object sets. The first use builds the set "
+        "(deterministically) and caches it under the cache directory.",
+    )
+    sub = p.add_subparsers(dest="objects_command", metavar="ACTION")
+    info = sub.add_parser("info", help="print the set's size, hash and per-object properties",
+                          description="Print the set's size, hash and per-object properties.")
+    info.add_argument("--set", dest="set_name", required=True, metavar="NAME", help=SET_CHOICES_HELP)
+    info.add_argument("--json", action="store_true", help="print the full JSON record instead of a summary")
+    info.set_defaults(func=_info)
+    exp = sub.add_parser("export", help="write one OBJ per object and properties.csv",
+                         description="Write <name>.obj (the parts as OBJ groups) per object and "
+                         "properties.csv into DIR. Existing files are never overwritten.")
+    exp.add_argument("--set", dest="set_name", required=True, metavar="NAME", help=SET_CHOICES_HELP)
+    exp.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    exp.set_defaults(func=_export)
+    p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
+
+
+def object_record(obj) -> dict:
+    """The JSON record of one object (what ``objects info --json`` lists)."""
+    return {
+        "id": obj.id, "name": obj.name, "source": obj.source,
+        "complexity_level": obj.complexity_level, "difficulty": obj.difficulty,
+        "mass": obj.mass, "friction": obj.friction,
+        "extent_m": [float(x) for x in obj.extents],
+        "parts": len(obj.parts), "faces": int(len(obj.faces)),
+        "complexity_bits": obj.extra.get("complexity"), "kind": obj.extra.get("kind"),
+    }
+
+
+def _info(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from sfo_repro.objects.sets import load_object_set
+
+    s = load_object_set(args.set_name)
+    if args.json:
+        print(json.dumps({"set": s.name, "count": len(s), "hash": s.hash, "objects": [object_record(o) for o in s.objects]}))
+        return 0
+    ext = np.array([o.extents.max() for o in s.objects])
+    mass = np.array([o.mass for o in s.objects])
+    print(f"set {s.name}: {len(s)} objects, hash {s.hash}")
+    print(f"  largest extent {ext.min():.3f} - {ext.max():.3f} m, mass {mass.min():.3f} - {mass.max():.3f} kg")
+    print(f"  parts per object {min(len(o.parts) for o in s)} - {max(len(o.parts) for o in s)}, "
+          f"union faces {min(len(o.faces) for o in s)} - {max(len(o.faces) for o in s)}")
+    levels = [o.complexity_level for o in s.objects if o.complexity_level is not None]
+    if levels:
+        print(f"  complexity levels {min(levels)} - {max(levels)} ({len(set(levels))} levels)")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    import csv
+    import os
+    from pathlib import Path
+
+    from sfo_repro.errors import UserInputError
+    from sfo_repro.objects.sets import load_object_set
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserInputError(f"--out {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserInputError(f"cannot create --out {out}: {exc.strerror}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UserInputError(f"--out {out} is not writable")
+    s = load_object_set(args.set_name)
+    targets = [out / f"{o.name}.obj" for o in s.objects] + [out / "properties.csv"]
+    clash = [t for t in targets if t.exists()]
+    if clash:
+        raise UserInputError(f"refusing to overwrite {len(clash)} existing file(s) in {out}, e.g. {clash[0].name}")
+    try:
+        for o, path in zip(s.objects, targets):
+            _write_obj(o, path)
+        with open(targets[-1], "x", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["id", "name", "source", "mass_kg", "friction", "complexity_level", "difficulty",
+                        "extent_x_m", "extent_y_m", "extent_z_m", "parts", "faces"])
+            for o in s.objects:
+                e = o.extents
+                w.writerow([o.id, o.name, o.source, repr(o.mass), repr(o.friction),
+                            "" if o.complexity_level is None else o.complexity_level,
+                            "" if o.difficulty is None else repr(o.difficulty),
+                            repr(float(e[0])), repr(float(e[1])), repr(float(e[2])), len(o.parts), len(o.faces)])
+    except PermissionError as exc:
+        raise UserInputError(f"cannot write into {out}: {exc.strerror}") from None
+    print(f"wrote {len(s)} OBJ files and properties.csv to {out}")
+    return 0
+
+
+def _write_obj(obj, path) -> None:
+    """The parts as OBJ groups ``part_k`` (object frame, metres; 1-based
+    indices). Mode ``x``: never overwrites."""
+    lines = [f"# {obj.name} ({obj.source}); metres, origin at the centre of mass; one group per convex part"]
+    base = 1
+    for k, (v, f) in enumerate(obj.parts):
+        lines.append(f"o part_{k}")
+        lines.extend(f"v {x!r} {y!r} {z!r}" for x, y, z in v.tolist())
+        lines.extend(f"f {a + base} {b + base} {c + base}" for a, b, c in f.tolist())
+        base += len(v)
+    with open(path, "x") as fh:
+        fh.write("\n".join(lines) + "\n")
