@@ -1,0 +1,181 @@
+"""Every constant of the simulated world, in one frozen record.
+
+The paper gives none of these numbers beyond the sensor (a Photoneo PhoXi S,
+384-520 mm working range), the suction cup (20 mm) and the heap size (12);
+each value below is a choice, documented with its reason. Changing any of
+them changes simulated numbers: :meth:`SimSettings.digest` goes into every
+:class:`~sfo_repro.sim.heap.Heap`, so cached heaps made under other settings
+are recognised as stale.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Constants of the world, the camera, heap generation and the outcome model.
+
+    Physics
+    -------
+    time_step : s. 1/240 s is pybullet's default and the step its contact
+        solver is tuned for.
+    solver_iterations : pybullet's default (50).
+    gravity : m/s^2, along world -z.
+    bin_friction : Coulomb coefficient of the bin and table (cardboard-ish 0.5).
+    linear_damping, angular_damping : pybullet's defaults (0.04); they bleed
+        off the slow rocking that would otherwise delay settling.
+
+    Bin (floor + 4 walls, all boxes; floor top at z = 0, centred on the origin)
+    ----------------------------------------------------------------------------
+    bin_inner_x, bin_inner_y : inner size, metres (0.40 x 0.30: holds 12
+        objects of <= 0.1 m in one or two layers, and fits the camera view).
+    bin_wall_height : metres above the floor top (0.12).
+    bin_wall_thickness : metres (0.01).
+    table_x, table_y : the floor box extends under and around the walls as a
+        table, so every pixel outside the bin sees a surface at floor depth
+        (0.5 m) instead of the far plane. Metres.
+    table_thickness : metres (the table's top is the bin floor, z = 0).
+
+    Camera (straight down, camera x = world +x, y = world -y, z = world -z)
+    -------------------------------------------------------------------------
+    camera_height : metres above the floor (0.50, inside PhoXi S's 384-520 mm).
+    image_width, image_height : pixels (160 x 120, the PhoXi S's 4:3).
+    fov_y_deg : vertical field of view, degrees. 50 deg shows the whole bin
+        including the wall tops (needs tan(fov_y/2) > 0.16 / 0.38 = 0.42) at
+        3.9 mm per pixel on the floor.
+    near, far : clipping planes, metres, for pybullet's z-buffer.
+    depth_noise_std : metres, iid Gaussian depth noise per pixel; 0 = exact
+        depth (the paper's simulation renders exact depth).
+
+    Heap generation (as in sd-maskrcnn)
+    -----------------------------------
+    drop_height : metres, the centre of mass of a dropped object starts this
+        high above the floor (0.20).
+    drop_margin : metres; drop positions are uniform in the inner bin shrunk
+        by this much on every side, so objects fall inside.
+    drop_lift_step, drop_lift_tries : when a new object would overlap one
+        still falling, it is raised by ``drop_lift_step`` up to
+        ``drop_lift_tries`` times (an overlap would eject it violently).
+    drop_interval_steps : steps simulated between two drops (40 = 0.17 s,
+        enough for the previous object to fall ~0.14 m out of the way).
+    settle_linear_speed : m/s; at rest when every object is slower (0.005,
+        sd-maskrcnn's threshold).
+    settle_angular_speed : rad/s; 0.1 rad/s moves a point 5 cm from the
+        centre at 5 mm/s, the same as the linear threshold.
+    settle_check_every : steps between two rest checks.
+    settle_max_steps : cap on the settling steps of heap generation (10 s).
+    resettle_max_steps : cap on the settling after a pick (5 s).
+    max_redrops : an object that ends outside the bin is dropped again at a
+        new random pose up to this many times, then left out of the heap and
+        recorded in ``Heap.left_out``.
+
+    Execution noise (applied to every executed grasp)
+    --------------------------------------------------
+    exec_position_std : metres, iid per world axis (2 mm: a YuMi's
+        repeatability plus camera-to-robot calibration error).
+    exec_angle_std : rad, a rotation vector drawn iid per axis with this
+        std, applied to the approach and closing axes (~2 deg).
+
+    Outcome model
+    -------------
+    ray_standoff : metres; rays start this far before the grasp point along
+        the approach (above everything in the bin) and run this far past it.
+    suction_ring_points : points on the cup's contact ring (Dex-Net 3.0's
+        perimeter; 16 points = 3.9 mm spacing for a 20 mm cup).
+    suction_cone_height_ratio : apex height of the cup's cone springs above
+        the contact, as a fraction of the cup diameter (1.0). With it a cup
+        tolerates a ~14 deg tilt and a sphere of radius > ~3 cm at 10 %.
+    interference_clearance : metres; another body hit by the cup's (or a
+        finger's) descent more than this above the contact blocks the
+        descent (grasp interference); hits lower than that mean the cup
+        overhangs the target's edge (edge contact). 3 mm ~ one collision
+        margin plus rounding of a resting contact.
+    jaw_finger_thickness : metres, finger size along the closing axis
+        (6 mm, the planner's assumption for the same fingers).
+    jaw_pre_open_gap : metres; the jaw pre-opens to the grasp's planned
+        width plus this on each side (4 mm, as the planner assumes), capped
+        at ``max_opening``.
+    jaw_target_depth : metres; the jaw's target is the first object the
+        approach ray through the grasp centre meets no deeper than this
+        below the centre.
+    jaw_probe_half_span : metres; the target-only closing rays that measure
+        width and contact normals start this far out on either side (more
+        than any object's size).
+    placement_ring_contacts : if True the suction placement coding checks
+        the faces under the whole contact ring, else only the face under the
+        grasp point (default; the point the planner chose).
+    """
+
+    # physics
+    time_step: float = 1.0 / 240.0
+    solver_iterations: int = 50
+    gravity: float = 9.81
+    bin_friction: float = 0.5
+    linear_damping: float = 0.04
+    angular_damping: float = 0.04
+    # bin
+    bin_inner_x: float = 0.40
+    bin_inner_y: float = 0.30
+    bin_wall_height: float = 0.12
+    bin_wall_thickness: float = 0.01
+    table_x: float = 0.80
+    table_y: float = 0.60
+    table_thickness: float = 0.02
+    # camera
+    camera_height: float = 0.50
+    image_width: int = 160
+    image_height: int = 120
+    fov_y_deg: float = 50.0
+    near: float = 0.10
+    far: float = 1.00
+    depth_noise_std: float = 0.0
+    # heap generation
+    drop_height: float = 0.20
+    drop_margin: float = 0.05
+    drop_lift_step: float = 0.05
+    drop_lift_tries: int = 8
+    drop_interval_steps: int = 40
+    settle_linear_speed: float = 0.005
+    settle_angular_speed: float = 0.1
+    settle_check_every: int = 10
+    settle_max_steps: int = 2400
+    resettle_max_steps: int = 1200
+    max_redrops: int = 3
+    # execution noise
+    exec_position_std: float = 0.002
+    exec_angle_std: float = math.radians(2.0)
+    # outcome model
+    ray_standoff: float = 0.30
+    suction_ring_points: int = 16
+    suction_cone_height_ratio: float = 1.0
+    interference_clearance: float = 0.003
+    jaw_finger_thickness: float = 0.006
+    jaw_pre_open_gap: float = 0.004
+    jaw_target_depth: float = 0.010
+    jaw_probe_half_span: float = 0.15
+    placement_ring_contacts: bool = False
+
+    def __post_init__(self):
+        tan_half = math.tan(math.radians(self.fov_y_deg) / 2)
+        if not 0 < self.near < self.camera_height - self.bin_wall_height:
+            raise ValueError("near plane must lie between the camera and the wall tops")
+        if self.far <= self.camera_height + self.table_thickness:
+            raise ValueError("far plane must lie beyond the floor")
+        if tan_half * (self.camera_height - self.bin_wall_height) <= self.bin_inner_y / 2 + self.bin_wall_thickness:
+            raise ValueError("field of view too narrow to see the whole bin")
+        if self.depth_noise_std < 0 or self.exec_position_std < 0 or self.exec_angle_std < 0:
+            raise ValueError("noise levels must be >= 0")
+
+    @property
+    def fy(self) -> float:
+        """Vertical focal length, pixels."""
+        return (self.image_height / 2) / math.tan(math.radians(self.fov_y_deg) / 2)
+
+    def digest(self) -> str:
+        """Short stable hash of every field (changes whenever a number does)."""
+        text = repr(sorted(asdict(self).items()))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -1,0 +1,377 @@
+"""The simulated world: one pybullet client, the bin, the heap's bodies.
+
+A :class:`Simulator` owns exactly one pybullet DIRECT client (never a
+module-global one), so several simulators in one process do not interfere.
+
+Bodies. Each object is one rigid body whose collision shape is a compound
+of the object's convex ``parts`` and whose visual shape is the same parts,
+both loaded from one Wavefront OBJ (one ``o`` group per part) written once
+per object into the simulator's private temporary folder. What the camera
+sees, what collides and what the outcome model ray-casts are therefore the
+same geometry -- up to Bullet's collision margin (1 mm around convex
+hulls): bodies rest and rays hit 1 mm outside the rendered surface.
+
+The bin is one static body: a table box whose top is the bin floor (z = 0)
+and four wall boxes (:class:`~sfo_repro.sim.settings.SimSettings`). Every
+body gets its own collision-filter group bit (bin: bit 0, slot ``k``: bit
+``k + 1``) and collides with everything; the bits let the outcome model cast
+rays that see only one object.
+
+Memory. ``resetSimulation`` frees every shape and body: resident memory
+stays flat over 200 :meth:`Simulator.load` cycles of a 12-object heap
+(measured, SFO set), so one simulator can serve a worker for a whole run.
+
+Determinism. :meth:`Simulator.load` calls ``resetSimulation`` and rebuilds
+the same bodies in the same order with ``deterministicOverlappingPairs``, so
+loading a heap gives the same world (bit-identical observations, identical
+outcomes for the same ``rng`` state) whatever ran before in the client.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import shutil
+import tempfile
+import weakref
+from collections.abc import Sequence
+
+import numpy as np
+import pybullet as p
+
+from sfo_repro.grippers import Gripper
+from sfo_repro.objects.model import ObjectModel
+from sfo_repro.records import Grasp, HiddenProperties, Observation, Outcome
+from sfo_repro.sim import camera
+from sfo_repro.sim.outcome import BIN, NOTHING, FaceLocator, RayHits, evaluate, rotate
+from sfo_repro.sim.settings import SimSettings
+
+#: Collision-filter group bits are per slot; one 32-bit mask holds 30 objects.
+MAX_SLOTS = 30
+
+
+def _obj_text(model: ObjectModel) -> str:
+    lines = []
+    offset = 1
+    for k, (verts, faces) in enumerate(model.parts):
+        lines.append(f"o part{k}")
+        lines.extend(f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in np.asarray(verts, dtype=np.float64))
+        lines.extend(f"f {i + offset} {j + offset} {m + offset}" for i, j, m in np.asarray(faces, dtype=np.int64))
+        offset += len(verts)
+    return "\n".join(lines) + "\n"
+
+
+class Simulator:
+    """The world of one worker: bin, heap bodies, camera, grasp execution.
+
+    Attributes
+    ----------
+    settings : the world's constants.
+    version : int, increases whenever the world changes (load, pick,
+        world-building calls); observations are cached per version.
+    """
+
+    def __init__(self, settings: SimSettings = SimSettings()):
+        self.settings = settings
+        self._client = p.connect(p.DIRECT)
+        self._tmp = tempfile.mkdtemp(prefix="sfo_sim_")
+        self._finalizer = weakref.finalize(self, _cleanup, self._client, self._tmp)
+        # per model (by identity; entries go with the model): its OBJ file
+        # (named by a content hash) and its face locator
+        self._obj_files: "weakref.WeakKeyDictionary[ObjectModel, str]" = weakref.WeakKeyDictionary()
+        self._locators: "weakref.WeakKeyDictionary[ObjectModel, FaceLocator]" = weakref.WeakKeyDictionary()
+        self.version = 0
+        self._heap = None
+        self._slot_uid: dict[int, int] = {}
+        self._uid_slot: dict[int, int] = {}
+        self._slot_model: dict[int, ObjectModel] = {}
+        self._slot_hidden: dict[int, HiddenProperties] = {}
+        self._bin_uid = -1
+        self._obs_cache: tuple[int, Observation] | None = None
+        self.reset_world()
+
+    # ------------------------------------------------------------------ life
+    def close(self) -> None:
+        """Disconnect the client and delete the temporary files."""
+        self._finalizer()
+
+    def __enter__(self) -> "Simulator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def client(self) -> int:
+        """The pybullet client id (for this package's modules only)."""
+        return self._client
+
+    # ----------------------------------------------------- world primitives
+    def reset_world(self) -> None:
+        """Empty world with the bin only (``resetSimulation``)."""
+        s, c = self.settings, self._client
+        p.resetSimulation(physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=s.time_step, numSolverIterations=s.solver_iterations,
+            deterministicOverlappingPairs=1, physicsClientId=c,
+        )
+        p.setGravity(0, 0, -s.gravity, physicsClientId=c)
+        self._slot_uid.clear()
+        self._uid_slot.clear()
+        self._slot_model.clear()
+        self._slot_hidden.clear()
+        self._heap = None
+        self._bin_uid = self._build_bin()
+        self._touch()
+
+    def _build_bin(self) -> int:
+        s, c = self.settings, self._client
+        hx, hy = s.bin_inner_x / 2, s.bin_inner_y / 2
+        t, h = s.bin_wall_thickness, s.bin_wall_height
+        boxes = [  # (half extents, centre)
+            ((s.table_x / 2, s.table_y / 2, s.table_thickness / 2), (0.0, 0.0, -s.table_thickness / 2)),
+            ((hx + t, t / 2, h / 2), (0.0, hy + t / 2, h / 2)),
+            ((hx + t, t / 2, h / 2), (0.0, -hy - t / 2, h / 2)),
+            ((t / 2, hy, h / 2), (hx + t / 2, 0.0, h / 2)),
+            ((t / 2, hy, h / 2), (-hx - t / 2, 0.0, h / 2)),
+        ]
+        n = len(boxes)
+        col = p.createCollisionShapeArray(
+            [p.GEOM_BOX] * n, halfExtents=[list(e) for e, _ in boxes],
+            collisionFramePositions=[list(o) for _, o in boxes], physicsClientId=c,
+        )
+        vis = p.createVisualShapeArray(
+            [p.GEOM_BOX] * n, halfExtents=[list(e) for e, _ in boxes],
+            visualFramePositions=[list(o) for _, o in boxes], physicsClientId=c,
+        )
+        uid = p.createMultiBody(0, col, vis, physicsClientId=c)
+        p.changeDynamics(uid, -1, lateralFriction=s.bin_friction, physicsClientId=c)
+        p.setCollisionFilterGroupMask(uid, -1, 1, -1, physicsClientId=c)
+        return uid
+
+    def _obj_file(self, model: ObjectModel) -> str:
+        path = self._obj_files.get(model)
+        if path is None:
+            text = _obj_text(model)
+            path = f"{self._tmp}/{hashlib.sha1(text.encode()).hexdigest()}.obj"
+            if not os.path.exists(path):
+                with open(path, "w") as fh:
+                    fh.write(text)
+            self._obj_files[model] = path
+        return path
+
+    def spawn(self, model: ObjectModel, position, orientation, group_bit: int) -> int:
+        """Create ``model``'s body at rest at a pose; returns its body uid.
+
+        position : (3,) metres; orientation : (4,) quaternion x, y, z, w.
+        group_bit : collision-filter group bit (1 .. MAX_SLOTS).
+        """
+        s, c = self.settings, self._client
+        path = self._obj_file(model)
+        col = p.createCollisionShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
+        uid = p.createMultiBody(
+            model.mass, col, vis, basePosition=[float(x) for x in position],
+            baseOrientation=[float(x) for x in orientation], physicsClientId=c,
+        )
+        p.changeDynamics(
+            uid, -1, lateralFriction=model.friction, linearDamping=s.linear_damping,
+            angularDamping=s.angular_damping, physicsClientId=c,
+        )
+        p.setCollisionFilterGroupMask(uid, -1, 1 << group_bit, -1, physicsClientId=c)
+        self._touch()
+        return uid
+
+    def despawn(self, uid: int) -> None:
+        """Remove a body."""
+        p.removeBody(uid, physicsClientId=self._client)
+        self._touch()
+
+    def overlapping(self, uid: int, uids: Sequence[int]) -> bool:
+        """Whether body ``uid`` penetrates any of ``uids`` or the bin."""
+        c = self._client
+        for other in list(uids) + [self._bin_uid]:
+            if other != uid and p.getClosestPoints(uid, other, 0.0, physicsClientId=c):
+                return True
+        return False
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(int(n)):
+            p.stepSimulation(physicsClientId=self._client)
+        self._touch()
+
+    def at_rest(self, uids: Sequence[int]) -> bool:
+        """Every body slower than the settle thresholds."""
+        s, c = self.settings, self._client
+        for uid in uids:
+            lin, ang = p.getBaseVelocity(uid, physicsClientId=c)
+            if np.linalg.norm(lin) >= s.settle_linear_speed or np.linalg.norm(ang) >= s.settle_angular_speed:
+                return False
+        return True
+
+    def settle(self, uids: Sequence[int], max_steps: int) -> tuple[bool, int]:
+        """Step until ``uids`` are at rest (checked every
+        ``settle_check_every`` steps) or ``max_steps``; returns (at rest, steps)."""
+        k = self.settings.settle_check_every
+        steps = 0
+        while steps < max_steps:
+            n = min(k, max_steps - steps)
+            self.step(n)
+            steps += n
+            if self.at_rest(uids):
+                return True, steps
+        return self.at_rest(uids), steps
+
+    def body_pose(self, uid: int) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+        """Position (3,) and quaternion x, y, z, w (4,) of a body, as floats."""
+        pos, orn = p.getBasePositionAndOrientation(uid, physicsClientId=self._client)
+        return tuple(float(x) for x in pos), tuple(float(x) for x in orn)
+
+    def inside_bin(self, uid: int) -> bool:
+        """The body's centre of mass lies over the inner floor and below the
+        wall tops (an object resting on a wall top or outside counts as out)."""
+        s = self.settings
+        (x, y, z), _ = self.body_pose(uid)
+        return abs(x) < s.bin_inner_x / 2 and abs(y) < s.bin_inner_y / 2 and -0.01 < z < s.bin_wall_height
+
+    def _touch(self) -> None:
+        self.version += 1
+
+    # ------------------------------------------------------------- the heap
+    def load(self, heap, objects: Sequence[ObjectModel]) -> None:
+        """Rebuild the world with ``heap``'s objects at their settled poses
+        (zero velocity). ``objects`` holds at least the heap's objects; they
+        are matched by ``ObjectModel.id``."""
+        by_id = {o.id: o for o in objects}
+        missing = [i for i in heap.object_ids if i not in by_id]
+        if missing:
+            raise ValueError(f"objects with ids {missing} are not in the given sequence")
+        if heap.n_objects > MAX_SLOTS:
+            raise ValueError(f"at most {MAX_SLOTS} objects per heap")
+        self.reset_world()
+        for slot, (oid, (pos, orn), hidden) in enumerate(zip(heap.object_ids, heap.poses, heap.hidden)):
+            model = by_id[oid]
+            uid = self.spawn(model, pos, orn, group_bit=slot + 1)
+            self._slot_uid[slot] = uid
+            self._uid_slot[uid] = slot
+            self._slot_model[slot] = model
+            self._slot_hidden[slot] = hidden
+        self._heap = heap
+        self._touch()
+
+    @property
+    def heap(self):
+        """The heap last loaded (``None`` after a bare reset)."""
+        return self._heap
+
+    @property
+    def remaining(self) -> tuple[int, ...]:
+        """Heap slots still in the bin, ascending."""
+        return tuple(sorted(self._slot_uid))
+
+    def heap_at_rest(self) -> bool:
+        """Every object still in the bin is below the settle thresholds."""
+        return self.at_rest(list(self._slot_uid.values()))
+
+    def model(self, slot: int) -> ObjectModel:
+        return self._slot_model[slot]
+
+    def hidden(self, slot: int) -> HiddenProperties:
+        return self._slot_hidden[slot]
+
+    def pose(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """Current position (3,) and quaternion x, y, z, w (4,) of a slot."""
+        pos, orn = self.body_pose(self._slot_uid[slot])
+        return np.array(pos), np.array(orn)
+
+    def face_locator(self, slot: int) -> FaceLocator:
+        model = self._slot_model[slot]
+        loc = self._locators.get(model)
+        if loc is None:
+            loc = FaceLocator(model.vertices, model.faces)
+            self._locators[model] = loc
+        return loc
+
+    # ------------------------------------------------------------ sensing
+    def _uid_lookup(self) -> np.ndarray:
+        top = max([self._bin_uid, *self._uid_slot]) + 1
+        lookup = np.full(top, -1, dtype=np.int32)
+        for uid, slot in self._uid_slot.items():
+            lookup[uid] = slot
+        return lookup
+
+    def observe(self, rng: np.random.Generator | None = None) -> Observation:
+        """Depth, intrinsics, camera pose and ground-truth segmentation.
+
+        Rendering is cached per :attr:`version`; the arrays returned are
+        fresh copies. With ``settings.depth_noise_std > 0`` Gaussian noise is
+        added to the depth (float32) and ``rng`` is required.
+        """
+        if self._obs_cache is None or self._obs_cache[0] != self.version:
+            self._obs_cache = (self.version, camera.render(self._client, self.settings, self._uid_lookup()))
+        obs = self._obs_cache[1]
+        depth = obs.depth.copy()
+        if self.settings.depth_noise_std > 0:
+            if rng is None:
+                raise ValueError("depth noise is on (depth_noise_std > 0): observe() needs an rng")
+            depth = (depth + rng.normal(0.0, self.settings.depth_noise_std, depth.shape)).astype(np.float32)
+        return Observation(depth=depth, intrinsics=obs.intrinsics, camera_pose=obs.camera_pose.copy(), segmentation=obs.segmentation.copy())
+
+    def cast_rays(self, starts: np.ndarray, ends: np.ndarray, slot: int | None = None) -> RayHits:
+        """First hit of each ray from ``starts`` to ``ends`` ((n, 3) metres);
+        ``slot`` restricts the rays to that object."""
+        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        ends = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
+        mask = -1 if slot is None else 1 << (slot + 1)
+        res = p.rayTestBatch(starts.tolist(), ends.tolist(), collisionFilterMask=mask, physicsClientId=self._client)
+        n = len(res)
+        out_slot = np.full(n, NOTHING, dtype=np.int64)
+        frac = np.ones(n)
+        pts = ends.copy()
+        nrm = np.zeros((n, 3))
+        for i, (uid, _link, f, pos, normal) in enumerate(res):
+            if uid < 0:
+                continue
+            out_slot[i] = self._uid_slot.get(uid, BIN)
+            frac[i] = f
+            pts[i] = pos
+            nrm[i] = normal
+        return RayHits(slot=out_slot, fraction=frac, point=pts, normal=nrm)
+
+    # ------------------------------------------------------------ acting
+    def perturb(self, grasp: Grasp, rng: np.random.Generator) -> Grasp:
+        """The grasp as executed: position + N(0, exec_position_std) per axis,
+        approach (and closing axis) rotated by a rotation vector drawn
+        N(0, exec_angle_std) per axis. Always draws 6 numbers."""
+        s = self.settings
+        dp = rng.normal(0.0, s.exec_position_std, 3)
+        rv = rng.normal(0.0, s.exec_angle_std, 3)
+        pos = np.asarray(grasp.position, dtype=np.float64) + dp
+        app = rotate(rv, np.asarray(grasp.approach, dtype=np.float64))
+        axis = None if grasp.axis is None else tuple(float(x) for x in rotate(rv, np.asarray(grasp.axis, dtype=np.float64)))
+        return dataclasses.replace(
+            grasp, position=tuple(float(x) for x in pos), approach=tuple(float(x) for x in app), axis=axis,
+        )
+
+    def execute(self, grasp: Grasp, gripper: Gripper, rng: np.random.Generator) -> Outcome:
+        """Execute a grasp: noise, ground-truth outcome, and on success the
+        object leaves the bin and the heap re-settles (``resettle_max_steps``).
+        A failure leaves the world unchanged."""
+        executed = self.perturb(grasp, rng)
+        outcome = evaluate(self, executed, gripper)
+        if outcome.success:
+            slot = outcome.object_id
+            uid = self._slot_uid.pop(slot)
+            del self._uid_slot[uid]
+            self.despawn(uid)
+            self.settle(list(self._slot_uid.values()), self.settings.resettle_max_steps)
+        return outcome
+
+
+def _cleanup(client: int, tmp: str) -> None:
+    try:
+        p.disconnect(physicsClientId=client)
+    except p.error:
+        pass
+    shutil.rmtree(tmp, ignore_errors=True)

@@ -1,0 +1,305 @@
+"""Ground-truth grasp outcomes: one built scene per failure label, the
+priority order, and determinism of execute()."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from sfo_repro.grippers import ParallelJaw, SuctionGripper
+from sfo_repro.objects.model import make_object
+from sfo_repro.records import FAILURE_MODES, Grasp, HiddenProperties
+from sfo_repro.sim import Heap, SimSettings, Simulator
+from sfo_repro.sim.outcome import JAW_PRIORITY, SUCTION_PRIORITY, FaceLocator, contacted_faces
+
+MARGIN = 0.001  # Bullet's collision margin around convex hulls: bodies rest this high
+UP = (0.0, 0.0, 0.0, 1.0)
+CUP = SuctionGripper("suction_a")
+JAW = ParallelJaw("jaw")
+
+
+def box(i, ext, mass=0.1, friction=0.5):
+    m = trimesh.creation.box(ext)
+    return make_object(i, f"box{i}", "trimesh:box", [(m.vertices, m.faces)], mass, friction)
+
+
+def on_floor(ext, x=0.0, y=0.0):
+    return (x, y, ext[2] / 2 + MARGIN)
+
+
+def load(sim, items):
+    """items: (model, position, hidden) resting with identity orientation."""
+    models = [m for m, _, _ in items]
+    heap = Heap(
+        env="test", object_ids=tuple(m.id for m in models),
+        poses=tuple((tuple(float(v) for v in pos), UP) for _, pos, _ in items),
+        hidden=tuple(h or HiddenProperties() for _, _, h in items),
+    )
+    sim.load(heap, models)
+    return heap
+
+
+def suction(x, y, z, approach=(0.0, 0.0, -1.0), name="suction_a"):
+    return Grasp(gripper=name, position=(x, y, z), approach=approach, quality=1.0, pixel=(0, 0))
+
+
+def jaw(x, y, z, axis=(1.0, 0.0, 0.0), width=None):
+    return Grasp(gripper="jaw", position=(x, y, z), approach=(0.0, 0.0, -1.0), quality=1.0, pixel=(0, 0),
+                 axis=axis, width=width)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    with Simulator(SimSettings(exec_position_std=0.0, exec_angle_std=0.0)) as s:
+        yield s
+
+
+RNG = np.random.default_rng(0)
+
+# --------------------------------------------------------------------- suction
+
+
+def test_priority_orders_are_documented_labels():
+    assert set(SUCTION_PRIORITY) <= set(FAILURE_MODES) and set(JAW_PRIORITY) <= set(FAILURE_MODES)
+    assert SUCTION_PRIORITY[0] == JAW_PRIORITY[0] == "missed_object"
+
+
+def test_suction_success_removes_object(sim):
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.12), None)])
+    v = sim.version
+    out = sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG)
+    assert out.success and out.failure_mode is None and out.object_id == 0
+    assert sim.remaining == (1,) and sim.version > v
+    assert (sim.observe().segmentation != 0).all()
+
+
+def test_failure_leaves_world_unchanged(sim):
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), HiddenProperties(porous=True))])
+    v, before = sim.version, sim.observe().depth
+    out = sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG)
+    assert out.failure_mode == "porous_surface" and out.object_id == 0
+    assert sim.version == v and sim.remaining == (0,)
+    np.testing.assert_array_equal(sim.observe().depth, before)
+
+
+def test_suction_missed_object(sim):
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    out = sim.execute(suction(0.1, 0.1, 0.0), CUP, RNG)
+    assert (out.success, out.failure_mode, out.object_id) == (False, "missed_object", None)
+
+
+def test_suction_edge_contact(sim):
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    # centre 5 mm inside the edge, ring (r = 10 mm) overhangs by 5 mm
+    out = sim.execute(suction(0.025, 0.0, 0.04), CUP, RNG)
+    assert out.failure_mode == "edge_contact" and out.object_id == 0
+    # 12 mm inside: the whole ring is on the top face
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    assert sim.execute(suction(0.018, 0.0, 0.04), CUP, RNG).success
+
+
+def test_suction_grasp_interference(sim):
+    low, tall = (0.06, 0.06, 0.02), (0.04, 0.06, 0.06)
+    items = [(box(0, low), on_floor(low), None), (box(1, tall), on_floor(tall, x=0.051), None)]
+    load(sim, items)
+    out = sim.execute(suction(0.025, 0.0, 0.02), CUP, RNG)  # ring reaches x = 0.035: the tall box's top
+    assert out.failure_mode == "grasp_interference" and out.object_id == 0
+
+
+def test_suction_porous_surface(sim):
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), HiddenProperties(porous=True, ungraspable_by=frozenset({"suction_a"})))])
+    # porous objects are also ungraspable_by the suction gripper: porosity is the label
+    assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).failure_mode == "porous_surface"
+
+
+def test_suction_gripper_type_only_for_that_gripper(sim):
+    ext = (0.06, 0.06, 0.04)
+    hidden = HiddenProperties(ungraspable_by=frozenset({"suction_a"}))
+    load(sim, [(box(0, ext), on_floor(ext), hidden)])
+    assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).failure_mode == "gripper_type"
+    out = sim.execute(suction(0.0, 0.0, 0.04, name="suction_b"), SuctionGripper("suction_b"), RNG)
+    assert out.success
+
+
+def _faces_with_normal(model, n):
+    m = trimesh.Trimesh(model.vertices, model.faces, process=False)
+    return frozenset(int(i) for i in np.flatnonzero(m.face_normals @ np.asarray(n, float) > 0.99))
+
+
+def test_suction_gripper_placement_on_bad_faces_only(sim):
+    ext = (0.06, 0.06, 0.04)
+    model = box(0, ext)
+    top = _faces_with_normal(model, (0, 0, 1))
+    assert len(top) == 2
+    load(sim, [(model, on_floor(ext), HiddenProperties(bad_faces={"suction_a": top}))])
+    assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).failure_mode == "gripper_placement"
+    side = _faces_with_normal(model, (1, 0, 0))
+    load(sim, [(model, on_floor(ext), HiddenProperties(bad_faces={"suction_a": side}))])
+    assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).success
+
+
+def test_suction_uneven_surface_tilt_and_curvature(sim):
+    ext = (0.1, 0.1, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    tilt = np.radians(30)  # perimeter springs stretch by 1 / cos 30 - 1 = 15 % > 10 %
+    out = sim.execute(suction(0.0, 0.0, 0.04, approach=(np.sin(tilt), 0.0, -np.cos(tilt))), CUP, RNG)
+    assert out.failure_mode == "uneven_surface"
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.02)
+    model = make_object(0, "ball", "icosphere", [(ball.vertices, ball.faces)], 0.05, 0.5)
+    load(sim, [(model, (0.0, 0.0, 0.02 + MARGIN), None)])
+    assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).failure_mode == "uneven_surface"
+
+
+def test_suction_broken_seal_weight_and_torque(sim):
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext, mass=2.0), on_floor(ext), None)])  # 19.6 N > 15 N
+    assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).failure_mode == "broken_seal"
+    bar = (0.20, 0.04, 0.03)
+    load(sim, [(box(0, bar, mass=0.3), on_floor(bar), None)])
+    # 0.3 kg * 9.81 * 0.08 m = 0.235 N m > 0.06 N m; at the centre the lever is 0
+    assert sim.execute(suction(0.08, 0.0, 0.03), CUP, RNG).failure_mode == "broken_seal"
+    load(sim, [(box(0, bar, mass=0.3), on_floor(bar), None)])
+    assert sim.execute(suction(0.0, 0.0, 0.03), CUP, RNG).success
+
+
+def test_suction_priority_interference_over_type_over_edge(sim):
+    low, tall = (0.06, 0.06, 0.02), (0.04, 0.06, 0.06)
+    coded = HiddenProperties(ungraspable_by=frozenset({"suction_a"}))
+    load(sim, [(box(0, low), on_floor(low), coded), (box(1, tall), on_floor(tall, x=0.051), None)])
+    assert sim.execute(suction(0.025, 0.0, 0.02), CUP, RNG).failure_mode == "grasp_interference"
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), coded)])
+    assert sim.execute(suction(0.025, 0.0, 0.04), CUP, RNG).failure_mode == "gripper_type"  # also an edge
+
+
+# ------------------------------------------------------------------ parallel jaw
+
+
+def test_jaw_success(sim):
+    ext = (0.03, 0.03, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    out = sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG)
+    assert out.success and out.object_id == 0 and sim.remaining == ()
+
+
+def test_jaw_missed_object(sim):
+    ext = (0.03, 0.03, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    assert sim.execute(jaw(0.1, 0.1, 0.02), JAW, RNG).failure_mode == "missed_object"
+    # above the object: the axis ray finds it, but the closing line misses it
+    out = sim.execute(jaw(0.0, 0.0, 0.046), JAW, RNG)
+    assert out.failure_mode == "missed_object" and out.object_id == 0
+
+
+def test_jaw_width_exceeded(sim):
+    ext = (0.07, 0.03, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "width_exceeded"
+    assert sim.execute(jaw(0.0, 0.0, 0.02, axis=(0.0, 1.0, 0.0)), JAW, RNG).success  # 3 cm across
+
+
+def test_jaw_grasp_interference_neighbour_and_palm(sim):
+    ext = (0.03, 0.03, 0.04)
+    # neighbour 5 mm away: the fully open finger (at x = 0.025 .. 0.031) lands on it
+    load(sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.035), None)])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "grasp_interference"
+    # neighbour 12 mm away: fully open the finger hits it; pre-opened to the planned
+    # width + 2 x 4 mm (finger at 0.019 .. 0.025) it clears
+    load(sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.042), None)])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "grasp_interference"
+    assert sim.execute(jaw(0.0, 0.0, 0.02, width=0.03), JAW, RNG).success
+    # a planned width too small lands the pre-opened fingers on the target itself
+    load(sim, [(box(0, ext), on_floor(ext), None)])
+    assert sim.execute(jaw(0.0, 0.0, 0.02, width=0.02), JAW, RNG).failure_mode == "grasp_interference"
+    tall = (0.03, 0.03, 0.10)  # top 8 cm above grasp height > 3 cm finger length: the palm hits
+    load(sim, [(box(0, tall), on_floor(tall), None)])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "grasp_interference"
+    # exactly one finger length below the top (the planner's deepest grasp): no palm contact
+    load(sim, [(box(0, tall), on_floor(tall), None)])
+    assert sim.execute(jaw(0.0, 0.0, 0.10 - JAW.finger_depth), JAW, RNG).success
+
+
+def test_jaw_gripper_type_and_placement(sim):
+    ext = (0.03, 0.03, 0.04)
+    model = box(0, ext)
+    load(sim, [(model, on_floor(ext), HiddenProperties(ungraspable_by=frozenset({"jaw"})))])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "gripper_type"
+    side = _faces_with_normal(model, (1, 0, 0))
+    load(sim, [(model, on_floor(ext), HiddenProperties(bad_faces={"jaw": side}))])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "gripper_placement"
+    # closing along y touches the +-y faces, which are not coded
+    load(sim, [(model, on_floor(ext), HiddenProperties(bad_faces={"jaw": side}))])
+    assert sim.execute(jaw(0.0, 0.0, 0.02, axis=(0.0, 1.0, 0.0)), JAW, RNG).success
+
+
+def _prism(i, bottom, top, height, depth=0.03, friction=0.5):
+    """Trapezoid prism: faces slanted by atan((bottom - top) / 2 / height)."""
+    pts = [(sx * w / 2, sy * depth / 2, z) for w, z in ((bottom, 0.0), (top, height)) for sx in (-1, 1) for sy in (-1, 1)]
+    hull = trimesh.convex.convex_hull(np.array(pts))
+    return make_object(i, "prism", "hull", [(hull.vertices, hull.faces)], 0.1, friction)
+
+
+def test_jaw_insufficient_friction(sim):
+    model = _prism(0, 0.048, 0.004, 0.025)  # sides 41 deg off the closing line > atan(0.5) = 26.6 deg
+    zmin = float(model.vertices[:, 2].min())
+    load(sim, [(model, (0.0, 0.0, -zmin + MARGIN), None)])
+    z = 0.012
+    assert sim.execute(jaw(0.0, 0.0, z), JAW, RNG).failure_mode == "insufficient_friction"
+    # along y the faces are parallel: inside the cone
+    assert sim.execute(jaw(0.0, 0.0, z, axis=(0.0, 1.0, 0.0)), JAW, RNG).success
+
+
+def test_jaw_priority_width_over_type(sim):
+    ext = (0.07, 0.03, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), HiddenProperties(ungraspable_by=frozenset({"jaw"})))])
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "width_exceeded"
+
+
+# ---------------------------------------------------------------- determinism
+
+
+def test_execute_same_rng_state_same_outcome():
+    settings = SimSettings()  # with execution noise
+    ext = (0.06, 0.06, 0.04)
+    small = (box(1, (0.03, 0.03, 0.03)), (0.0, 0.0, 0.04 + 0.015 + 2 * MARGIN), None)  # stacked on top
+    items = [(box(0, ext), on_floor(ext), None), small]
+    results = []
+    with Simulator(settings) as a:
+        for _ in range(2):
+            load(a, items)
+            out = a.execute(suction(0.0, 0.0, 0.055), CUP, np.random.default_rng(7))
+            results.append((out, a.remaining, a.observe().depth, a.pose(0)[0].tobytes()))
+    assert results[0][0] == results[1][0]
+    assert results[0][0].executed.position != (0.0, 0.0, 0.055)  # noise was applied
+    assert results[0][1] == results[1][1]
+    np.testing.assert_array_equal(results[0][2], results[1][2])
+    assert results[0][3] == results[1][3]
+
+
+def test_face_locator_is_exact_on_a_box():
+    model = box(0, (0.06, 0.04, 0.02))
+    loc = FaceLocator(model.vertices, model.faces)
+    m = trimesh.Trimesh(model.vertices, model.faces, process=False)
+    pts, fid = trimesh.sample.sample_surface(m, 200, seed=1)
+    found = loc.nearest(pts)
+    # a sampled point lies on its face: the found face is at distance 0 too
+    d = trimesh.triangles.closest_point(m.triangles[found], pts)
+    np.testing.assert_allclose(np.linalg.norm(d - pts, axis=1), 0.0, atol=1e-12)
+    normals_agree = (m.face_normals[found] * m.face_normals[fid]).sum(1) > 0.99
+    assert normals_agree.mean() > 0.95  # only points on edges may pick the neighbour
+
+
+def test_contacted_faces_follow_the_pose(sim):
+    ext = (0.06, 0.04, 0.02)
+    model = box(0, ext)
+    angle = np.pi / 2  # rotated 90 deg about x: the object's +y face looks up
+    q = (np.sin(angle / 2), 0.0, 0.0, np.cos(angle / 2))
+    heap = Heap(env="test", object_ids=(0,), poses=(((0.0, 0.0, 0.021), q),), hidden=(HiddenProperties(),))
+    sim.load(heap, [model])
+    f = contacted_faces(sim, 0, np.array([[0.0, 0.0, 0.041]]))
+    m = trimesh.Trimesh(model.vertices, model.faces, process=False)
+    np.testing.assert_allclose(m.face_normals[f[0]], (0, 1, 0), atol=1e-9)
