@@ -20,7 +20,7 @@ along the optical axis is ``far * near / (far - (far - near) * b)``.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
+from sfo_repro.sim._bullet import p
 
 from sfo_repro.records import CameraIntrinsics, Observation
 from sfo_repro.sim.settings import SimSettings

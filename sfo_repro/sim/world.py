@@ -38,7 +38,7 @@ import weakref
 from collections.abc import Sequence
 
 import numpy as np
-import pybullet as p
+from sfo_repro.sim._bullet import p
 
 from sfo_repro.grippers import Gripper
 from sfo_repro.objects.model import ObjectModel
