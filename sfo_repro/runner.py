@@ -26,6 +26,7 @@ same command again reuses what is done.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -135,6 +136,12 @@ ATTEMPT_COLUMNS = tuple(f.name for f in fields(Attempt))
 # --------------------------------------------------------------------- trials
 
 
+def _mask_digest(masks: dict[str, np.ndarray]) -> tuple:
+    """A hashable key for a set of masks (gripper, packed bits)."""
+    return tuple(sorted((g, hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest())
+                        for g, m in masks.items() if m.any()))
+
+
 def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, trial: int,
               perception, timing: TimingModel, max_failures: int = MAX_FAILURES,
               radius: float = 0.015, min_radius: float | None = None,
@@ -142,10 +149,18 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
     """Run one policy on one heap; returns (attempt rows, end reason).
 
     End reasons: ``"cleared"`` (a), ``"no_grasp"`` (b), ``"max_failures"`` (c).
-    """
-    from sfo_repro.planner import plan_grasps
 
-    plan_rng = trial_rng(seed, trial, "plan")
+    The planner's randomness (its cross-entropy sampling) is seeded by the
+    heap's state: stream ``plan/<k>`` after ``k`` picks. The planner is then
+    a function of (observation, masks), as a Markov policy is by definition:
+    on an unchanged bin with unchanged masks it proposes exactly the same
+    grasps again -- the paper's premise, "as the sensor input is consistent,
+    the system retries the same grasp". Execution noise (stream ``exec``)
+    still varies from attempt to attempt. Plans are memoised on
+    (picks so far, masks), which changes no number.
+    """
+    from sfo_repro.planner import plan, prepare
+
     exec_rng = trial_rng(seed, trial, "exec")
     sim.load(heap, objects)
     policy.reset()
@@ -154,13 +169,24 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
     heap_id = f"{env.name}:{seed}:{trial}"
     rows: list[Attempt] = []
     streak = 0
+    picks = 0
     end = "cleared"
+    scene = view = None
+    plans: dict[tuple, dict] = {}
     while sim.remaining:
         t0 = time.perf_counter()
-        obs = sim.observe()
-        view = perception.view(obs, heap.object_ids, names)
+        if scene is None:  # the world changed (or first step): observe and prepare once
+            obs = sim.observe()
+            view = perception.view(obs, heap.object_ids, names)
+            scene = prepare(obs)
+            plans.clear()
         while True:
-            candidates = plan_grasps(obs, env.grippers, plan_rng, masks=policy.masks(view), segments=view.segments)
+            masks = policy.masks(view)
+            key = _mask_digest(masks)
+            if key not in plans:
+                plans[key] = plan(scene, env.grippers, trial_rng(seed, trial, f"plan/{picks}"), masks=masks,
+                                  segments=view.segments)
+            candidates = plans[key]
             if any(candidates.values()) or not policy.relax():
                 break
         grasp = policy.choose(candidates, names)
@@ -169,6 +195,9 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
             break
         outcome = sim.execute(grasp, env.gripper(grasp.gripper), exec_rng)
         policy.update(grasp, outcome, view)
+        if outcome.success:
+            picks += 1
+            scene = None
         slot = -1 if outcome.object_id is None else int(outcome.object_id)
         rows.append(Attempt(
             env=env.name, policy=policy.name, trial=trial, attempt=len(rows) + 1, seed=seed, heap=heap_id,
