@@ -64,12 +64,12 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
     NotebookSpec("physical", "04_fig5_physical.ipynb", "Figure 5: physical results from data/physical",
                  _figure("fig5_physical") + _table("fig5_physical"), {"n_resamples": 500}),
     NotebookSpec("significance", "05_significance.ipynb", "Significance tests and power",
-                 _table("significance") + _table("power"), {**_QUICK_SIM, "n_resamples": 500}),
+                 _table("significance") + _table("power"), {**_QUICK_SIM, "n_resamples": 500, "n_permutations": 500}),
     NotebookSpec("figures", "06_figures_1_to_4.ipynb", "Figures 1-4 as the simulation sees them",
                  _figure("fig1_failure_modes") + _figure("fig2_policy_masks") + _figure("fig3_egad_levels")
                  + _figure("fig4_physical_objects"), {}),
     NotebookSpec("claims", "07_claims.ipynb", "The paper's claims, checked",
-                 ("claims.csv", "claims.md"), {**_QUICK_SIM, "n_resamples": 500}),
+                 ("claims.csv", "claims.md"), {**_QUICK_SIM, "radius_trials": 4, "n_resamples": 500}),
 )
 
 

@@ -1,0 +1,120 @@
+"""Every notebook runs headless through papermill at quick scale and writes
+its artefacts; a bad parameter stops a notebook with a clear message; the
+committed notebooks are stripped and follow the parameters convention.
+
+The quick run is one :func:`sfo_repro.reproduce.reproduce` call (so the
+notebooks share the simulation cache, the default one under .cache/).
+"""
+
+import json
+
+import nbformat
+import pandas as pd
+import pytest
+
+from sfo_repro.errors import UserInputError
+from sfo_repro.paths import notebooks_dir
+from sfo_repro.reproduce import KERNEL_NAME, NOTEBOOKS, reproduce
+from sfo_repro.report import claims, tables
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick_figures")
+    manifest = reproduce(out, quick=True, progress=False)
+    return out, manifest
+
+
+def test_every_artefact_exists_and_is_listed(quick_run):
+    out, manifest = quick_run
+    listed = {a["path"]: a["notebook"] for a in manifest["artefacts"]}
+    on_disk = json.loads((out / "MANIFEST.json").read_text())
+    assert on_disk["quick"] is True
+    for spec in NOTEBOOKS:
+        for name in spec.artefacts:
+            path = out / name
+            assert path.exists() and path.stat().st_size > 100, name
+            assert listed[name] == f"notebooks/{spec.file}"
+            stem = name.rsplit(".", 1)[0]
+            prov = json.loads((out / f"{stem}.provenance.json").read_text())
+            assert prov["notebook"].startswith(spec.file.split(".")[0]) and "git" in prov and "versions" in prov
+        assert (out / "notebooks" / spec.file).exists()
+        assert set(manifest["seconds"]) >= {spec.name}
+
+
+def test_tables_have_expected_shape(quick_run):
+    out, _ = quick_run
+    t2 = pd.read_csv(out / "table2.csv")
+    assert len(t2) == 16 and list(t2.columns) == list(tables.TABLE2_COLUMNS)
+    assert set(t2["env"]) == {"type", "placement", "both", "egad"}
+    assert (t2["mpph"] > 0).all() and t2["sfr_paper"].notna().all()
+    t3 = pd.read_csv(out / "table3.csv")
+    assert list(t3["radius"]) == [0.005, 0.015, 0.03, 0.045]
+    assert t3["posp_paper"].tolist() == [0.55, 0.53, 0.49, 0.44]
+    corr = pd.read_csv(out / "table3_correlation.csv")
+    assert set(corr["paper_sign"]) == {"negative"} and len(corr) == 8
+    t1 = pd.read_csv(out / "table1.csv")
+    assert t1["count"].sum() == 76 * 2  # each failure in the gripper rows and in its mode row
+    t1s = pd.read_csv(out / "table1_sim.csv")
+    assert t1s.loc[t1s["section"] == "gripper", "percent"].sum() == pytest.approx(100.0, abs=0.2)
+    sig = pd.read_csv(out / "significance.csv")
+    assert len(sig) == 4 * 3 + 4  # 4 envs x 3 non-Markov policies (paired) + 4 physical (independent)
+    assert set(sig["design"]) == {"paired", "independent"} and sig["p_mpph_holm"].between(0, 1).all()
+    power = pd.read_csv(out / "power.csv")
+    assert power.iloc[0]["policy"] == "swap" and power.iloc[0]["heaps_per_policy"] >= 2
+    fig5 = pd.read_csv(out / "fig5_physical.csv")
+    assert list(fig5["policy"]) == ["markov", "cluster", "cache", "circle", "swap"]
+
+
+def test_claims_have_a_verdict_each(quick_run):
+    out, _ = quick_run
+    c = pd.read_csv(out / "claims.csv")
+    assert list(c.columns) == list(claims.CLAIM_COLUMNS)
+    assert set(c["verdict"]) <= set(claims.VERDICTS)
+    assert len(c) >= 24 + 3 + 8 + 2 + 3 + 12 + 2 + 1
+    assert "| claim |" in (out / "claims.md").read_text()
+
+
+def test_figures_are_pngs_of_sane_size(quick_run):
+    out, _ = quick_run
+    for spec in NOTEBOOKS:
+        for name in spec.artefacts:
+            if name.endswith(".png"):
+                data = (out / name).read_bytes()
+                assert data[:8] == PNG_MAGIC
+                w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+                assert 300 <= w <= 6000 and 200 <= h <= 6000, (name, w, h)
+                assert len(data) > 10_000
+            if name.endswith(".pdf"):
+                assert (out / name).read_bytes()[:5] == b"%PDF-"
+
+
+def test_negative_trials_stops_with_clear_message(tmp_path):
+    with pytest.raises(UserInputError) as err:
+        reproduce(tmp_path, quick=True, only=["table2"], progress=False, extra_params={"n_trials": -1})
+    assert "parameter 'n_trials': must be >= 1, got -1" in str(err.value)
+    assert not (tmp_path / "table2.csv").exists()
+
+
+def test_misspelt_parameter_stops_with_clear_message(tmp_path):
+    with pytest.raises(UserInputError) as err:
+        reproduce(tmp_path, only=["physical"], progress=False, extra_params={"n_resample": 500})
+    assert "unknown parameter 'n_resample'" in str(err.value)
+    assert not (tmp_path / "fig5_physical.csv").exists()
+
+
+@pytest.mark.parametrize("spec", NOTEBOOKS, ids=lambda s: s.name)
+def test_committed_notebook_is_stripped_and_parameterised(spec):
+    nb = nbformat.read(notebooks_dir() / spec.file, as_version=4)
+    assert nb.metadata["kernelspec"]["name"] == KERNEL_NAME
+    assert nb.cells[0].cell_type == "markdown" and len(nb.cells[0].source) > 400
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.outputs == [] and c.execution_count is None for c in code)
+    tagged = [i for i, c in enumerate(code) if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1
+    params = code[tagged[0]].source.splitlines()
+    assert any(line.startswith('out_dir: str = "paper_figures"') for line in params)
+    assert all(":" in line.split("=")[0] and "#" in line for line in params if line.strip())  # annotated literals
+    assert "provenance.start(" in code[tagged[0] + 1].source  # the first library call validates them

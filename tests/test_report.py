@@ -1,0 +1,411 @@
+"""The reproduction layer's library: table builders, intervals, significance
+and power wrappers, the claims' verdict rule, physical-file selection."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from sfo_repro import paper
+from sfo_repro.attempt_log import column_table_markdown, template_csv
+from sfo_repro.errors import LogFormatError, UserInputError
+from sfo_repro.metrics import compute_metrics, per_trial_table
+from sfo_repro.paths import physical_dir
+from sfo_repro.report import claims, notebook_parameters, physical, significance, tables
+from sfo_repro.stats import heaps_needed, holm
+
+DT = 1.6  # seconds per simulated attempt in the hand-built logs
+
+
+def rng(seed=0):
+    return np.random.default_rng(seed)
+
+
+def hand_log(trials: dict, env="type", n_objects=2, duration=DT, radius=0.015) -> pd.DataFrame:
+    """trials: policy -> list of success strings, e.g. {"markov": ["0011", "00010"]}."""
+    rows = []
+    for policy, seqs in trials.items():
+        for t, seq in enumerate(seqs):
+            for a, ch in enumerate(seq, start=1):
+                s = ch == "1"
+                rows.append(dict(env=env, policy=policy, trial=t, attempt=a, success=s, n_objects=n_objects,
+                                 gripper="suction_a" if a % 2 else "suction_b",
+                                 failure_mode=None if s else "gripper_placement", duration_s=duration, radius=radius))
+    return pd.DataFrame(rows)
+
+
+def random_log(envs=("type",), policies=("markov", "swap"), n_trials=20, p=None, seed=0, n_objects=12,
+               radius=0.015, max_attempts=60) -> pd.DataFrame:
+    g = rng(seed)
+    p = p or {}
+    rows = []
+    for env in envs:
+        for policy in policies:
+            for t in range(n_trials):
+                r = streak = a = 0
+                while r < n_objects and streak < 20 and a < max_attempts:
+                    a += 1
+                    s = bool(g.random() < p.get(policy, 0.4))
+                    r += s
+                    streak = 0 if s else streak + 1
+                    rows.append(dict(env=env, policy=policy, trial=t, attempt=a, success=s, n_objects=n_objects,
+                                     gripper="suction_a", failure_mode=None if s else "uneven_surface",
+                                     duration_s=DT, radius=radius))
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------- Table I
+
+
+def test_table1_percentages_and_misprint_flag():
+    t = tables.table1().set_index(["section", "failure_type"])
+    assert t.loc[("gripper", "suction"), "count"] == 51
+    assert t.loc[("gripper", "suction"), "percent"] == 67.1  # printed 67 %
+    assert t.loc[("gripper", "suction"), "paper_percent"] == 67
+    assert t.loc[("gripper", "suction"), "flag"] == ""
+    assert t.loc[("gripper", "parallel_jaw"), "percent"] == 32.9
+    edge = t.loc[("suction", "edge_contact")]
+    assert (edge["count"], edge["denominator"], edge["percent"], edge["paper_percent"]) == (6, 51, 11.8, 13)
+    assert edge["flag"].startswith("misprint")
+    # 12 / 51 = 23.5 % is printed as 23 %: not a rounding of ours
+    assert t.loc[("suction", "broken_seal"), "flag"].startswith("rounding")
+    assert t.loc[("suction", "uneven_surface"), "flag"] == ""
+    assert t.loc[("parallel_jaw", "insufficient_friction"), "percent"] == 96.0
+    assert t.loc[("gripper", "suction"), "count"] + t.loc[("gripper", "parallel_jaw"), "count"] == 76
+    flagged = t[t["flag"].str.startswith("misprint")].index.tolist()
+    assert flagged == [("suction", "edge_contact")]
+
+
+def test_table1_sim_maps_labels_and_gives_coded_labels_own_rows():
+    log = pd.DataFrame(dict(
+        gripper=["suction", "suction", "suction", "jaw", "jaw", "suction"],
+        success=[False, False, False, False, True, True],
+        failure_mode=["porous_surface", "porous_surface", "gripper_placement", "insufficient_friction", None, None],
+    ))
+    t = tables.table1_sim(log).set_index(["section", "failure_type"])
+    assert t.loc[("gripper", "suction"), "count"] == 3
+    assert t.loc[("gripper", "suction"), "percent"] == 75.0
+    assert t.loc[("suction", "porous_surface"), "percent"] == pytest.approx(66.7)
+    assert t.loc[("suction", "porous_surface"), "paper_percent"] == 20
+    assert t.loc[("suction", "edge_contact"), "count"] == 0  # Table I rows always present
+    coded = t.loc[("suction", "gripper_placement")]
+    assert coded["count"] == 1 and math.isnan(coded["paper_percent"]) and "coded" in coded["note"]
+    assert t.loc[("parallel_jaw", "insufficient_friction"), "percent"] == 100.0
+    assert ("parallel_jaw", "gripper_placement") not in t.index  # extra rows only when seen
+    assert (t["flag"] == "").all()
+
+
+# ---------------------------------------------------------------- helpers
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_histogram_quantile_equals_numpy(seed):
+    g = rng(seed)
+    values = g.integers(2, 21, size=g.integers(1, 40))
+    hist = np.bincount(values, minlength=21)
+    for q in (0.25, 0.5, 0.75, 0.1):
+        assert tables.histogram_quantile(hist, q) == pytest.approx(np.quantile(values, q))
+    assert math.isnan(tables.histogram_quantile(np.zeros(5, int), 0.5))
+
+
+def test_ratio_of_sums_interval_matches_scipy():
+    g = rng(1)
+    att = g.integers(10, 40, size=30).astype(float)
+    r = np.minimum(att, g.binomial(att.astype(int), 0.4)).astype(float)
+    est, low, high = tables.bootstrap_ratio_of_sums(r, att, rng(2), n_resamples=20000)
+    ref = sps.bootstrap((r, att), lambda a, b, axis=-1: a.sum(axis) / b.sum(axis), paired=True, vectorized=True,
+                        n_resamples=20000, method="percentile", rng=rng(3))
+    assert est == pytest.approx(r.sum() / att.sum())
+    tol = 0.15 * ref.standard_error
+    assert abs(low - ref.confidence_interval.low) < tol
+    assert abs(high - ref.confidence_interval.high) < tol
+
+
+def test_pooled_quantile_interval_degenerate_and_ordered():
+    same = np.tile(np.bincount([2, 3, 3], minlength=6), (8, 1))
+    est, low, high = tables.bootstrap_pooled_quantile(same, 0.5, rng(0), n_resamples=500)
+    assert est == low == high == 3.0
+    mixed = np.array([np.bincount([2], minlength=8), np.bincount([7], minlength=8), np.bincount([4, 5], minlength=8)])
+    est, low, high = tables.bootstrap_pooled_quantile(mixed, 0.5, rng(0), n_resamples=2000)
+    assert est == 4.5 and 2 <= low <= est <= high <= 7
+
+
+# ---------------------------------------------------------------- Tables II / III
+
+
+def test_table2_hand_computed_values_paper_columns_and_intervals():
+    log = pd.concat([hand_log({"markov": ["0011", "00010"], "swap": ["11", "011"]}),
+                     hand_log({"markov": ["1", "01"], "swap": ["1", "1"]}, env="egad")], ignore_index=True)
+    t = tables.table2(log, rng(0), n_resamples=2000)
+    assert list(t.columns) == list(tables.TABLE2_COLUMNS)
+    assert list(zip(t["env"], t["policy"])) == [("type", "markov"), ("type", "swap"), ("egad", "markov"), ("egad", "swap")]
+    m = t.iloc[0]
+    # trial 0: 0011 -> r 2, M 1, one run of 2; trial 1: 00010 -> r 1, M 2, runs 3 (and a final 1, not a sequence)
+    assert m["sfr"] == pytest.approx((1 / 2 + 2 / 1) / 2)
+    assert m["msl"] == 2.5 and m["msl_q1"] == 2.25 and m["msl_q3"] == 2.75
+    assert m["mpph"] == pytest.approx((2 / (4 * DT / 3600) + 1 / (5 * DT / 3600)) / 2)
+    assert m["posp"] == pytest.approx((1.0 + 0.5) / 2)
+    assert m["reliability"] == pytest.approx(3 / 9)
+    assert m["n_trials"] == 2 and m["n_attempts"] == 9
+    # the paper's printed cell, from values.json
+    assert (m["sfr_paper"], m["msl_paper"], m["mpph_paper"], m["posp_paper"]) == (1.71, 3.0, 789, 0.69)
+    assert m["reliability_paper"] == "< 0.50"
+    assert t.iloc[3]["reliability_paper"] == "> 0.85" and t.iloc[2]["reliability_paper"] == ""
+    for _, row in t.iterrows():
+        for metric in ("sfr", "mpph", "posp", "reliability", "msl"):
+            if np.isfinite(row[metric]):
+                assert row[f"{metric}_low"] - 1e-9 <= row[metric] <= row[f"{metric}_high"] + 1e-9, (metric, row)
+    assert t.iloc[1]["msl"] != t.iloc[1]["msl"]  # swap on 'type' has no sequence: MSL undefined (NaN)
+    # estimates are compute_metrics' own
+    ref = compute_metrics(log)
+    assert np.allclose(t["mpph"], ref["mpph"]) and np.allclose(t["sfr"], ref["sfr"], equal_nan=True)
+
+
+def test_table2_same_seed_same_table():
+    log = random_log(policies=("markov", "circle"), n_trials=10)
+    a = tables.table2(log, rng(5), n_resamples=300)
+    b = tables.table2(log, rng(5), n_resamples=300)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_table3_rows_by_radius_with_paper_rows():
+    log = pd.concat([random_log(envs=("placement",), policies=("circle",), n_trials=6, seed=i, radius=r)
+                     for i, r in enumerate((0.005, 0.015, 0.030, 0.045, 0.02))], ignore_index=True)
+    t = tables.table3(log, rng(0), n_resamples=300)
+    assert list(t["radius"]) == [0.005, 0.015, 0.02, 0.03, 0.045]
+    assert list(t["sfr_paper"][[0, 1, 3, 4]]) == [2.48, 1.79, 1.38, 1.12]
+    assert math.isnan(t["sfr_paper"][2])  # a radius the paper did not run
+    assert (t["n_trials"] == 6).all()
+
+
+def test_table3_correlation_sign_and_paper_value():
+    # per-trial SFR grows... decreases with the radius by construction: POSP and SFR fall
+    rows = []
+    for i, r in enumerate((0.005, 0.015, 0.030, 0.045)):
+        seqs = ["0" * (4 - i) + "1" * (12 - 2 * i)] * 5  # fewer failures and fewer picks at larger r
+        rows.append(hand_log({"circle": seqs}, env="placement", n_objects=12, radius=r))
+    log = pd.concat(rows, ignore_index=True)
+    c = tables.table3_correlation(log, rng(0), n_resamples=300)
+    assert list(c.columns) == list(tables.CORRELATION_COLUMNS)
+    trial_rows = c[c["unit"] == "trials"]
+    assert (trial_rows["our_sign"] == "negative").all()
+    assert (trial_rows["ci_high"] < 0).all()
+    sp = c[(c["unit"] == "radius means") & (c["method"] == "spearman")]
+    assert list(sp["paper_value"]) == [-1.0, -1.0]  # the paper's four rows decrease monotonically
+    assert list(sp["estimate"]) == [-1.0, -1.0]
+
+
+def test_fig5_table_uses_t_pick_and_paper_labels():
+    log = hand_log({"markov": ["0011", "00010"], "swap": ["11", "011"]}, env="").drop(columns=["duration_s"])
+    t = tables.fig5_table(log, rng(0), t_pick_s=12.0, n_resamples=300)
+    m = t.set_index("policy").loc["markov"]
+    assert m["mpph"] == pytest.approx((2 / (4 / 300) + 1 / (5 / 300)) / 2)
+    assert (m["sfr_paper"], m["msl_paper"], m["mpph_paper"]) == (2.42, 4.0, 81.4)
+    assert m["sfr_se"] == pytest.approx(np.std([0.5, 2.0], ddof=1) / math.sqrt(2))
+
+
+# ---------------------------------------------------------------- verdicts
+
+
+@pytest.mark.parametrize("rule, interval, kw, expected", [
+    ("beats", (0.1, 2.0), {"direction": 1}, "reproduced"),
+    ("beats", (-2.0, -0.1), {"direction": 1}, "not reproduced"),
+    ("beats", (-0.1, 2.0), {"direction": 1}, "inconclusive"),
+    ("beats", (-2.0, -0.1), {"direction": -1}, "reproduced"),
+    ("beats", (0.1, 2.0), {"direction": -1}, "not reproduced"),
+    ("beats", (0.0, 2.0), {"direction": 1}, "inconclusive"),  # touching 0 is not excluding it
+    ("at_least", (-0.02, 0.05), {"margin": 0.03}, "reproduced"),
+    ("at_least", (-0.10, -0.04), {"margin": 0.03}, "not reproduced"),
+    ("at_least", (-0.05, 0.01), {"margin": 0.03}, "inconclusive"),
+    ("above", (0.86, 0.93), {"bound": 0.85}, "reproduced"),
+    ("above", (0.70, 0.80), {"bound": 0.85}, "not reproduced"),
+    ("above", (0.80, 0.90), {"bound": 0.85}, "inconclusive"),
+    ("below", (0.20, 0.40), {"bound": 0.5}, "reproduced"),
+    ("below", (0.55, 0.60), {"bound": 0.5}, "not reproduced"),
+    ("below", (0.45, 0.55), {"bound": 0.5}, "inconclusive"),
+    ("magnitude", (60.0, 150.0), {"paper_value": 107.0}, "reproduced"),
+    ("magnitude", (10.0, 80.0), {"paper_value": 107.0}, "not reproduced"),
+    ("magnitude", (-20.0, 130.0), {"paper_value": 107.0}, "inconclusive"),
+    ("beats", (float("nan"), 1.0), {"direction": 1}, "inconclusive"),
+])
+def test_verdict_rule(rule, interval, kw, expected):
+    assert claims.verdict(rule, *interval, **kw) == expected
+
+
+def test_best_verdict():
+    assert claims.best_verdict([(1, 2), (0.5, 3)]) == "reproduced"
+    assert claims.best_verdict([(1, 2), (-0.5, 3)]) == "inconclusive"
+    assert claims.best_verdict([(1, 2), (-3, -0.5)]) == "not reproduced"
+    assert claims.best_verdict([(-2, -1)], direction=-1) == "reproduced"
+
+
+def test_claims_on_constructed_logs():
+    envs = ("type", "placement", "both", "egad")
+    pol = ("markov", "cluster", "circle", "swap")
+    strong = random_log(envs=envs, policies=pol, n_trials=25, p={"markov": 0.25, "cluster": 0.9, "circle": 0.9,
+                                                                 "swap": 0.9})
+    phys = random_log(envs=("physical",), policies=("markov", "cluster", "cache", "circle", "swap"), n_trials=10,
+                      p={"markov": 0.3, "cluster": 0.5, "cache": 0.5, "circle": 0.5, "swap": 0.6}, seed=3)
+    t = claims.build_claims(strong, None, phys, rng(0), physical_label="constructed", n_resamples=500)
+    assert list(t.columns) == list(claims.CLAIM_COLUMNS)
+    assert set(t["verdict"]) <= set(claims.VERDICTS)
+    assert t["id"].is_unique
+    v = t.set_index("id")["verdict"]
+    for env in envs:
+        for policy in pol[1:]:
+            assert v[f"II-{env}-mpph-{policy}"] == "reproduced"
+            assert v[f"II-{env}-sfr-{policy}"] == "reproduced"
+    # the constructed cluster picks *more* (p = 0.9): "cluster's POSP below Markov's" must not reproduce
+    assert v["II-type-posp-cluster"] == "not reproduced"
+    # EGAD reliability 0.9 > 0.85? the interval decides; SFO "below 50 %" fails for p = 0.9 policies
+    assert v["VI-type-reliability-swap"] == "not reproduced"
+    assert v["VI-type-reliability-markov"] == "reproduced"
+    paper_gain = t.set_index("id").loc["VII-gain-107", "paper_value"]
+    assert paper_gain == pytest.approx(107.0)
+    row = t.set_index("id").loc["II-type-sfr-cluster"]
+    assert row["paper_value"] == pytest.approx(0.748 - 1.71)
+    assert row["ci_low"] <= row["ours"] <= row["ci_high"]
+
+
+# ---------------------------------------------------------------- significance / power
+
+
+def test_significance_holm_over_whole_family_and_method_text():
+    sim = random_log(envs=("type", "egad"), policies=("markov", "circle", "swap"), n_trials=12,
+                     p={"markov": 0.3, "circle": 0.5, "swap": 0.45})
+    phys = random_log(envs=("physical",), policies=("markov", "swap"), n_trials=8, p={"markov": 0.3, "swap": 0.6}, seed=2)
+    t = significance.significance_table(sim, phys, rng(0), physical_label="constructed", n_resamples=300,
+                                        n_permutations=300)
+    assert list(t.columns) == list(significance.SIGNIFICANCE_COLUMNS)
+    assert list(t["design"]) == ["paired"] * 4 + ["independent"]
+    family = holm(np.concatenate([t["p_mpph"], t["p_sfr"]]))
+    assert np.allclose(t["p_mpph_holm"], family[:5]) and np.allclose(t["p_sfr_holm"], family[5:])
+    assert all("300 resamples" in m and "300 permutations" in m and "method='holm'" in m for m in t["method"])
+    phys_row = t[t["design"] == "independent"].iloc[0]
+    assert phys_row["mpph_ratio_paper"] == pytest.approx(168.3 / 81.4)
+    assert phys_row["mpph_gain_pct"] == pytest.approx(100 * (phys_row["mpph_ratio"] - 1))
+    row = t[(t["env"] == "type") & (t["policy"] == "circle")].iloc[0]
+    assert row["mpph_diff_paper"] == pytest.approx(paper.table_ii("type", "circle")["mpph"] - 789)
+    assert row["sfr_diff_paper"] == pytest.approx(0.753 - 1.71)
+
+
+def test_power_table_matches_heaps_needed_and_simulation():
+    # per-trial MPPH = 300 r / attempts spreads from 30 to 270 (timed by T_pick = 12 s): SD ~ 80
+    seqs = ["1" * i + "0" * (10 - i) for i in range(1, 10)]
+    phys = hand_log({"markov": seqs, "swap": seqs[::-1] + ["11111"]}, env="", n_objects=10).drop(columns=["duration_s"])
+    t = significance.power_table(phys, rng(0), physical_label="constructed", all_policies=False)
+    row = t.iloc[0]
+    trials = per_trial_table(phys, 12.0)
+    sa = trials.loc[trials["policy"] == "markov", "mpph"].std(ddof=1)
+    sb = trials.loc[trials["policy"] == "swap", "mpph"].std(ddof=1)
+    assert (row["sd_baseline"], row["sd_policy"]) == (pytest.approx(sa), pytest.approx(sb))
+    assert row["heaps_per_policy"] == heaps_needed(81.4, 168.3, sa, sb)
+    assert 8 <= row["heaps_per_policy"] <= 30
+    # the t-test's answer, checked by simulation (Monte-Carlo SE ~ 0.006)
+    assert row["simulated_power_at_n"] >= 0.8 - 0.02
+    assert row["simulated_power_at_n_minus_1"] < 0.8 + 0.01
+    assert row["simulated_power_at_n_minus_1"] < row["simulated_power_at_n"]
+    assert "constructed" in row["sd_source"]
+
+
+@pytest.mark.parametrize("d_scale", [0.5, 1.0, 2.0])
+def test_heaps_search_agrees_with_stats_and_handles_huge_effects(d_scale):
+    sd = 86.9 / d_scale
+    assert significance._heaps_needed(81.4, 168.3, sd, sd, significance.POWER) == heaps_needed(81.4, 168.3, sd, sd)
+    # d ~ 4.3 (the example data's circle): statsmodels' solver gives NaN; the search gives the smallest n
+    n = significance._heaps_needed(81.4, 140.8, 5.1, 18.6, significance.POWER)
+    from statsmodels.stats.power import TTestIndPower
+
+    d = (140.8 - 81.4) / math.sqrt((5.1 ** 2 + 18.6 ** 2) / 2)
+    assert TTestIndPower().power(effect_size=d, nobs1=n, alpha=0.05) >= 0.8
+    assert n == 2 or TTestIndPower().power(effect_size=d, nobs1=n - 1, alpha=0.05) < 0.8
+
+
+# ---------------------------------------------------------------- physical files
+
+
+def _csv(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+GOOD = "policy,trial,attempt,success\nmarkov,0,1,0\nmarkov,0,2,1\nswap,0,1,1\n"
+
+
+def test_physical_file_selection(tmp_path):
+    _csv(tmp_path / physical.TEMPLATE_NAME, template_csv())
+    _csv(tmp_path / physical.EXAMPLE_NAME, GOOD)
+    sel = physical.physical_files(tmp_path)
+    assert [f.name for f in sel.files] == [physical.EXAMPLE_NAME] and sel.simulated
+    _csv(tmp_path / "lab.csv", GOOD)
+    _csv(tmp_path / ".lab2.csv.123.tmp", "garbage")
+    sel = physical.physical_files(tmp_path)
+    assert [f.name for f in sel.files] == ["lab.csv"] and not sel.simulated  # auto: real trials only
+    assert {f.name for f in physical.physical_files(tmp_path, "include").files} == {"lab.csv", physical.EXAMPLE_NAME}
+    assert [f.name for f in physical.physical_files(tmp_path, "exclude").files] == ["lab.csv"]
+    log, files = physical.load_physical(tmp_path)
+    assert (log["env"] == "physical").all() and set(log["source"]) == {str(tmp_path / "lab.csv")}
+    with pytest.raises(UserInputError, match="example"):
+        physical.physical_files(tmp_path, "sometimes")
+
+
+def test_physical_invalid_file_lists_every_problem(tmp_path):
+    _csv(tmp_path / "a.csv", GOOD)
+    _csv(tmp_path / "b.csv", "policy,trial,attempt,success\nmarkov,0,1,maybe\nmarkov,x,2,1\n")
+    with pytest.raises(LogFormatError) as err:
+        physical.load_physical(tmp_path)
+    assert err.value.problems == [
+        f"{tmp_path / 'b.csv'}:2: column 'success': not a yes/no value; use 1/0, true/false or yes/no (got 'maybe')",
+        f"{tmp_path / 'b.csv'}:3: column 'trial': not a whole number (got 'x')",
+    ]
+
+
+def test_physical_empty_folder_is_a_clear_error(tmp_path):
+    _csv(tmp_path / physical.TEMPLATE_NAME, template_csv())
+    with pytest.raises(UserInputError, match="no physical trial CSVs"):
+        physical.physical_files(tmp_path)
+
+
+def test_make_example_refuses_to_overwrite(tmp_path):
+    target = _csv(tmp_path / "x.csv", "keep me")
+    with pytest.raises(UserInputError, match="already exists"):
+        physical.make_example_physical_csv(target)
+    assert target.read_text() == "keep me"
+
+
+def test_shipped_files_readme_template_and_example():
+    d = physical_dir()
+    readme = (d / "README.md").read_text()
+    assert column_table_markdown() in readme  # the table cannot drift from attempt_log.COLUMNS
+    assert "Add your own trials" in readme and "SIMULATED" in readme
+    assert (d / physical.TEMPLATE_NAME).read_text() == template_csv()
+    example = pd.read_csv(d / physical.EXAMPLE_NAME)
+    assert example["notes"].str.contains("SIMULATED").all()
+    assert sorted(example["policy"].unique()) == sorted(physical.EXAMPLE.policies)
+    assert (example.groupby("policy")["trial"].nunique() == physical.EXAMPLE.n_trials).all()
+    assert (example["env"] == "physical").all()
+
+
+def test_notebook_parameters_keeps_literals_only():
+    before = {"x"}
+    ns = {"x": 1, "n_trials": 3, "scheduler": None, "radii": [0.1], "np": np, "_hidden": 2, "f": len,
+          "n_trails": 4}
+    assert notebook_parameters(ns, before) == {"n_trials": 3, "scheduler": None, "radii": [0.1], "n_trails": 4}
+
+
+def test_fig5_figure_draws_paper_markers():
+    import matplotlib.figure
+
+    from sfo_repro.report import figures
+
+    log = hand_log({"markov": ["0011", "00010"], "swap": ["11", "0011"]}, env="")
+    t = tables.fig5_table(log, rng(0), n_resamples=200)
+    fig = figures.fig5_physical(t, title="constructed")
+    assert isinstance(fig, matplotlib.figure.Figure)
+    axes = fig.axes
+    assert len(axes) == 3
+    offsets = axes[2].collections[-1].get_offsets()  # the paper's MPPH diamonds
+    assert np.allclose(np.asarray(offsets)[:, 1], [81.4, 168.3])
