@@ -26,7 +26,6 @@ same command again reuses what is done.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -136,12 +135,6 @@ ATTEMPT_COLUMNS = tuple(f.name for f in fields(Attempt))
 # --------------------------------------------------------------------- trials
 
 
-def _mask_digest(masks: dict[str, np.ndarray]) -> tuple:
-    """A hashable key for a set of masks (gripper, packed bits)."""
-    return tuple(sorted((g, hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest())
-                        for g, m in masks.items() if m.any()))
-
-
 def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, trial: int,
               perception, timing: TimingModel, max_failures: int = MAX_FAILURES,
               radius: float = 0.015, min_radius: float | None = None,
@@ -150,14 +143,12 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
 
     End reasons: ``"cleared"`` (a), ``"no_grasp"`` (b), ``"max_failures"`` (c).
 
-    The planner's randomness (its cross-entropy sampling) is seeded by the
-    heap's state: stream ``plan/<k>`` after ``k`` picks. The planner is then
-    a function of (observation, masks), as a Markov policy is by definition:
-    on an unchanged bin with unchanged masks it proposes exactly the same
-    grasps again -- the paper's premise, "as the sensor input is consistent,
-    the system retries the same grasp". Execution noise (stream ``exec``)
-    still varies from attempt to attempt. Plans are memoised on
-    (picks so far, masks), which changes no number.
+    The planner's cross-entropy sampling draws from stream ``plan/<n>`` for
+    attempt ``n`` (re-plans after :meth:`Policy.relax` continue that stream),
+    so it is stochastic from attempt to attempt, as Dex-Net's CEM policy is,
+    while attempt ``n`` of every policy on a heap uses the same numbers
+    (common random numbers). Execution noise comes from stream ``exec``.
+    The planner's per-observation work is done once per heap state.
     """
     from sfo_repro.planner import plan, prepare
 
@@ -169,24 +160,17 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
     heap_id = f"{env.name}:{seed}:{trial}"
     rows: list[Attempt] = []
     streak = 0
-    picks = 0
     end = "cleared"
     scene = view = None
-    plans: dict[tuple, dict] = {}
     while sim.remaining:
         t0 = time.perf_counter()
         if scene is None:  # the world changed (or first step): observe and prepare once
             obs = sim.observe()
             view = perception.view(obs, heap.object_ids, names)
             scene = prepare(obs)
-            plans.clear()
+        plan_rng = trial_rng(seed, trial, f"plan/{len(rows) + 1}")
         while True:
-            masks = policy.masks(view)
-            key = _mask_digest(masks)
-            if key not in plans:
-                plans[key] = plan(scene, env.grippers, trial_rng(seed, trial, f"plan/{picks}"), masks=masks,
-                                  segments=view.segments)
-            candidates = plans[key]
+            candidates = plan(scene, env.grippers, plan_rng, masks=policy.masks(view), segments=view.segments)
             if any(candidates.values()) or not policy.relax():
                 break
         grasp = policy.choose(candidates, names)
@@ -196,7 +180,6 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
         outcome = sim.execute(grasp, env.gripper(grasp.gripper), exec_rng)
         policy.update(grasp, outcome, view)
         if outcome.success:
-            picks += 1
             scene = None
         slot = -1 if outcome.object_id is None else int(outcome.object_id)
         rows.append(Attempt(

@@ -322,3 +322,62 @@ def test_suction_across_a_step_loses_planarity(step, worst):
     # away from the seam: flat, vertical, only the centroid term (the two boxes are one
     # connected component centred on the seam) lowers the score
     assert ev.rms[1] < 1e-4 and ev.angle[1] < 1e-3 and ev.quality[1] > 0.5
+
+
+# --- shared analytic checks on the observed surface -------------------------------------------
+
+
+def test_suction_rejects_an_observed_ring_stretched_past_the_seal_tolerance():
+    # a 3 mm step under the cup: the old factors (planarity, angle) pass it, the seal does not
+    low = box_on_floor((0.06, 0.08, 0.030), xy=(-0.03, 0.0))
+    high = box_on_floor((0.06, 0.08, 0.033), xy=(0.03, 0.0))
+    scene = prepare(render([low, high]))
+    stats = segment_stats(scene, None)
+    ev = evaluate_suction(scene, stats, CUP, np.array([[59, 80], [59, 68]]))
+    assert ev.rms[0] < PlannerSettings().suction.planarity_scale  # planarity alone would accept
+    assert ev.stretch[0] > CUP.seal_tolerance and ev.quality[0] == 0.0
+    # on the flat face the projected ring is unstretched and the seal factor ~1
+    assert ev.stretch[1] < 1e-3 and ev.quality[1] > 0.5
+
+
+def test_suction_seal_margin_lowers_quality_on_a_tilted_face():
+    # a face tilted 20 deg: the fitted approach is normal to it, so the ring seals
+    obs = render([box_on_floor((0.08, 0.08, 0.03), tilt=np.radians(20.0))])
+    scene = prepare(obs)
+    stats = segment_stats(scene, None)
+    ev = evaluate_suction(scene, stats, CUP, np.array([[59, 79]]))
+    assert ev.stretch[0] < 0.2 * CUP.seal_tolerance and ev.quality[0] > 0
+
+
+def _palm_scene(tower_top):
+    # a 40 mm wide, 20 mm tall base with an 8 mm square tower standing on it at x = +10 mm
+    base = box_on_floor((0.040, 0.08, 0.020))
+    tower = box_on_floor((0.008, 0.008, tower_top - 0.020), xy=(0.010, 0.0))
+    tower = dataclasses.replace(tower, centre=(0.010, 0.0, 0.020 + (tower_top - 0.020) / 2))
+    return prepare(render([base, tower]))
+
+
+def _eval_at(scene, x, y):
+    from sfo_repro.planner.jaw import evaluate_jaw
+
+    col = scene.intrinsics.cx + x * scene.intrinsics.fx / 0.48
+    row = scene.intrinsics.cy - y * scene.intrinsics.fy / 0.48
+    stats = segment_stats(scene, None)
+    # phi = 0: closing along image columns = world x, across the base
+    return evaluate_jaw(scene, stats, scene.object, JAW, np.array([[row, col]]), np.array([0.0]))
+
+
+def test_jaw_is_raised_until_the_palm_clears_a_taller_part_between_the_contacts():
+    scene = _palm_scene(tower_top=0.035)
+    ev = _eval_at(scene, -0.010, 0.0)
+    assert ev.quality[0] > 0
+    z_g = ev.position[0, 2]
+    margin = PlannerSettings().jaw.palm_margin
+    # the rule alone gives 20 - 15 = 5 mm; the palm (finger_depth above) needs 35 - 27 = 8 mm
+    assert z_g == pytest.approx(0.035 - (JAW.finger_depth - margin), abs=1e-6)
+    assert ev.width[0] == pytest.approx(0.040, abs=1.5 * PIXEL)  # still squeezing the base
+
+
+def test_jaw_is_rejected_when_the_raised_grasp_would_miss_its_centre():
+    scene = _palm_scene(tower_top=0.080)
+    assert _eval_at(scene, -0.010, 0.0).quality[0] == 0.0

@@ -8,8 +8,9 @@ observation and :func:`plan` per mask set (the policies re-plan with new
 masks on an unchanged heap; world points, heights, object pixels, depth
 edges and height gradients are computed once in :func:`prepare`; a
 :func:`plan` call on a prepared scene of a 12-object heap, 120 x 160 pixels,
-one suction cup and one jaw, took about 11 ms on the project machine,
-:func:`plan_grasps` about 13 ms).
+one suction cup and one jaw, took about 22 ms on the project machine with
+the observed-ring seal check and the palm re-squeeze, :func:`prepare` about
+2 ms).
 
 Object pixels: a pixel with a valid depth whose world point lies inside the
 bin footprint and more than ``object_threshold`` (5 mm) above the floor.
@@ -322,7 +323,7 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng) -> list[Grasp]:
     pix = np.concatenate([e.pixel for e in evals])
     pos = np.concatenate([e.position for e in evals])
     axis = np.concatenate([e.axis for e in evals])
-    width = np.concatenate([e.width for e in evals])
+    width = np.concatenate([e.planned_width for e in evals])
     valid = np.flatnonzero(q > 0)
     order = valid[np.argsort(-q[valid], kind="stable")]
     out = []

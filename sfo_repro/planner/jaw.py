@@ -4,29 +4,45 @@ vectorised over candidates.
 A candidate is a centre pixel ``c`` and an image-plane closing direction
 ``u`` (an angle ``phi``; ``u`` and ``-u`` are the same grasp). Evaluation:
 
-1. ``z_top`` = height of the centre pixel above the floor. The grasp height is
-   ``z_g = max(z_top - offset, floor_margin)`` with
+1. ``z_top`` = height of the centre pixel above the floor, ``D =
+   finger_depth - palm_margin`` the deepest grip the palm allows. The rule's
+   height is ``z_0 = max(z_top - offset, floor_margin)`` with
    ``offset = clip(depth_fraction * z_top, min_depth_offset,
-   min(max_depth_offset, finger_depth))``: the fingers reach half-way down the
+   min(max_depth_offset, D))``: the fingers reach half-way down the
    object, never less than Dex-Net's 15 mm nor more than its 50 mm (or the
-   gripper's finger length), and never into the floor. A candidate with
-   ``z_g >= z_top`` (a sliver thinner than the margin) is rejected.
+   gripper's finger length less the margin), and never into the floor.
 2. Along the line ``c + s u`` (steps of ``line_step`` pixels), everything
-   higher than ``z_g`` that is connected to the centre is what the jaw
-   squeezes; each contact lies half a step before the first sample below
-   ``z_g`` on its side. ``width`` = horizontal distance between the contacts.
-   Rejected if no such sample exists within the search length or
-   ``width + 2 * finger_gap > max_opening`` (the jaw pre-opens to the width
-   plus a gap on each side).
-3. Friction cone: each contact's outward image-plane normal is the negated
-   (smoothed, see ``gradient_sigma``) Sobel gradient of the height map at the
-   contact (the last sample above and
-   the first below summed); its angle to the closing line must be at most
-   ``arctan(friction)``.
-4. Collision: each finger sweeps a ``finger_width``-wide strip from the
-   contact out to ``finger_gap + finger_thickness`` beyond it; anything in
-   either strip higher than ``z_g`` (or off the image, or without depth) is a
-   collision and rejects the grasp.
+   higher than the grasp height that is connected to the centre is what the
+   jaw squeezes; each contact lies half a step before the first sample at or
+   below it on its side.
+3. Palm: the simulator's palm (``finger_depth`` above the fingertips) must
+   clear the highest observed point ``h_palm`` between the open fingers' inner
+   faces (contacts plus ``width_margin + pre_open_gap`` each side, ``finger_width``
+   wide), unknown depth counting as infinitely high. The grasp height is
+   raised to ``z_g = max(z_0, h_palm - D)`` and the contacts are found again
+   at ``z_g`` (step 2); the grasp is rejected unless, at the new contacts,
+   ``h_palm <= z_g + D`` still holds and ``z_g < z_top`` (the centre is
+   still squeezed). ``width`` = horizontal distance between the contacts;
+   rejected if a side has no contact within the search length or
+   ``width + 2 * pre_open_gap > max_opening``. The grasp reports the
+   planned width ``min(width + 2 width_margin, max_opening - 2 pre_open_gap)``.
+4. Friction cone on 3-D normals: each contact's outward normal has the
+   horizontal direction normal to the outline at ``z_g``, whose tangent joins
+   the contacts found (as in step 2) on two lines ``contour_offset`` pixels
+   either side of the closing line (where one of them finds none, the
+   negated, smoothed (``gradient_sigma``) Sobel gradient of the height map at
+   the contact, the last sample above and the first below summed), and a tilt ``tau = arctan(1 / m)`` above the
+   horizontal, with ``m`` the observed slope across the contact (height drop
+   over horizontal run from the last pixel above ``z_g`` to the next) when
+   the surface is resolved there (drop at most twice the rise one pixel
+   further in plus ``jump_tolerance``), and ``m = inf`` (a vertical wall)
+   at a jump the camera cannot resolve. The angle ``alpha = arccos(cos tau (n_h . u))`` to the closing
+   line must be at most ``arctan(gripper.friction)`` (the simulator's cone
+   uses ``min(gripper, object)`` friction; the object's is hidden).
+5. Collision: each finger sweeps a ``finger_width``-wide strip from the
+   contact out to ``width_margin + pre_open_gap + finger_thickness`` beyond
+   it; anything in either strip higher than ``z_g`` (or off the image, or
+   without depth) is a collision and rejects the grasp.
 
 Quality, each factor and the product in [0, 1] (0 = rejected):
 
@@ -67,11 +83,35 @@ class JawSettings:
     min_depth_offset, max_depth_offset : metres, Dex-Net's depth-offset range
         [0.015, 0.05].
     floor_margin : metres; the fingertips stay this far above the floor.
-    finger_gap : metres between a contact and the finger's inner face when the
-        jaw lands (pre-shaped opening = width + 2 gaps).
-    finger_thickness : metres, finger size along the closing axis.
+    palm_margin : metres; the planner keeps the highest observed point under
+        the palm at least this far below the palm (``finger_depth`` above the
+        fingertips). The simulator allows 3 mm above the palm
+        (``SimSettings.interference_clearance``) for Bullet's margin; the
+        executed grasp's height is off by N(0, 2 mm) and a 2 deg tilt moves
+        the palm's ends by ~1 mm, so 3 mm here keeps a palm collision below
+        ~1 % of executions of a grasp planned at the limit. (Finger
+        thickness and the pre-open gap are the gripper's:
+        :class:`sfo_repro.grippers.ParallelJaw`.)
+    width_margin : metres added to each side of the measured width in the
+        planned ``Grasp.width`` (the jaw pre-opens to it plus
+        ``pre_open_gap``). The contacts are known to about half a pixel
+        (1.7 mm at the heap) and the executed grasp is off by N(0, 2 mm)
+        along the closing axis; with the gripper's 4 mm gap alone a finger
+        landed on the target in about a quarter of executions. 3 mm puts the
+        fingers' inner faces 7 mm (2.6 sigma after the pixel error) out.
     clearance_scale : metres of finger clearance (z_g above the highest point
         under the fingers) that scores 1.
+    jump_tolerance : metres; at a contact, a height drop from the last pixel
+        above the grasp height to the next larger than twice the rise one
+        pixel further in plus this is a wall the camera does not resolve
+        (read as vertical); smaller drops are a visible slope whose tilt
+        counts against the friction cone (2 mm: above the pixel-to-pixel
+        height change of a flat top seen at an angle).
+    contour_offset : pixels; the outline's tangent at a contact comes from the
+        contacts on two lines this far either side of the closing line (1.5
+        px, about half the 10 mm finger pad at the heap: the Gaussian-smoothed
+        gradient alone put normals off by 10-35 deg near corners and on small
+        round outlines).
     edge_step : metres; a height drop larger than this between neighbouring
         pixels is a depth edge (seed sampling).
     line_step : pixels between samples along the closing line.
@@ -90,8 +130,10 @@ class JawSettings:
     min_depth_offset: float = 0.015
     max_depth_offset: float = 0.05
     floor_margin: float = 0.005
-    finger_gap: float = 0.004
-    finger_thickness: float = 0.006
+    palm_margin: float = 0.003
+    width_margin: float = 0.003
+    jump_tolerance: float = 0.002
+    contour_offset: float = 1.5
     clearance_scale: float = 0.01
     edge_step: float = 0.005
     line_step: float = 0.5
@@ -109,6 +151,8 @@ class JawEval:
     centres, world, metres. axis : (n, 3) unit horizontal closing axes.
     width : (n,) contact distance, metres. angle : (n,) worst contact-normal
     angle to the closing line, radians. clearance : (n,) metres.
+    planned_width : (n,) metres, the width the grasp reports (``Grasp.width``):
+    ``min(width + 2 width_margin, max_opening - 2 pre_open_gap)``.
     """
 
     quality: np.ndarray
@@ -118,6 +162,7 @@ class JawEval:
     width: np.ndarray
     angle: np.ndarray
     clearance: np.ndarray
+    planned_width: np.ndarray
 
 
 class _At:
@@ -145,7 +190,7 @@ def search_length_px(scene: PlannerScene, gripper: ParallelJaw, settings: JawSet
     """Half-length of the closing line, pixels: a full opening plus a finger
     on either side of the centre, at the smallest object depth."""
     f = max(scene.intrinsics.fx, scene.intrinsics.fy)
-    return (gripper.max_opening + settings.finger_gap + settings.finger_thickness) * f / scene.min_depth + 2.0
+    return (gripper.max_opening + gripper.pre_open_gap + gripper.finger_thickness) * f / scene.min_depth + 2.0
 
 
 def _world_direction(scene: PlannerScene, d_row: np.ndarray, d_col: np.ndarray) -> np.ndarray:
@@ -190,26 +235,51 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     z_top = at_centre.read(scene.height, np.nan)
     centre_ok = at_centre.read(scene.object, False) & np.isfinite(z_top)
     z_top = np.where(centre_ok, z_top, 0.0)
-    max_off = min(settings.max_depth_offset, gripper.finger_depth)
+    centre_depth = at_centre.read(scene.depth, np.nan)
+    centre_depth = np.where(np.isfinite(centre_depth), centre_depth, scene.min_depth)
+    reach = gripper.finger_depth - settings.palm_margin  # deepest grip the palm allows
+    max_off = min(settings.max_depth_offset, reach)
     offset = np.clip(settings.depth_fraction * z_top, settings.min_depth_offset, max_off)
-    z_g = np.maximum(z_top - offset, settings.floor_margin)
-    ok = centre_ok & (z_g < z_top)
+    z_rule = np.maximum(z_top - offset, settings.floor_margin)
 
     half = int(np.ceil(search_length_px(scene, gripper, settings) / settings.line_step))
     s = np.arange(-half, half + 1) * settings.line_step  # (M,)
     rows = centres[:, 0:1] + s[None, :] * u[:, 0:1]
     cols = centres[:, 1:2] + s[None, :] * u[:, 1:2]
     h_line = _lookup(scene.blocking_height, rows, cols, np.inf)
-    below = h_line <= z_g[:, None]
 
-    def contact(side_below: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        has = side_below.any(axis=1)
-        first = np.argmax(side_below, axis=1)  # index of the first sample below z_g
-        return has, first
+    def squeeze(z_g: np.ndarray):
+        """Contacts at grasp height z_g: first samples at or below it on each side."""
+        below = h_line <= z_g[:, None]
+        has_p, has_m = below[:, half:].any(axis=1), below[:, half::-1].any(axis=1)
+        first_p, first_m = np.argmax(below[:, half:], axis=1), np.argmax(below[:, half::-1], axis=1)
+        return has_p & has_m, first_p, first_m
 
-    has_p, first_p = contact(below[:, half:])
-    has_m, first_m = contact(below[:, half::-1])
-    ok &= has_p & has_m
+    def palm_height(first_p: np.ndarray, first_m: np.ndarray, z_g: np.ndarray) -> np.ndarray:
+        """Highest observed point under the palm: the strip between the open
+        fingers' inner faces (contacts plus the pre-open gap), full finger width."""
+        ppm = f_mean / centre_depth  # pixels per metre at the centre's depth
+        gap = (settings.width_margin + gripper.pre_open_gap) * ppm / settings.line_step  # samples
+        lo = half - (first_m - 0.5 + gap)
+        hi = half + (first_p - 0.5 + gap)
+        k = np.arange(len(s))[None, :]
+        inside = (k >= np.floor(lo)[:, None]) & (k <= np.ceil(hi)[:, None])
+        h_max = np.full(n, -np.inf)
+        for w in np.linspace(-0.5, 0.5, 3):
+            off = (w * gripper.finger_width * ppm)[:, None]
+            h = _lookup(scene.blocking_height, rows + off * u_perp[:, 0:1], cols + off * u_perp[:, 1:2], np.inf)
+            h_max = np.maximum(h_max, np.where(inside, h, -np.inf).max(axis=1))
+        return h_max
+
+    # the palm sits finger_depth above the fingertips: raise the grasp until it clears
+    # the highest point between the fingers, then squeeze again at the new height
+    found, first_p, first_m = squeeze(z_rule)
+    z_g = np.maximum(z_rule, palm_height(first_p, first_m, z_rule) - reach)
+    ok = centre_ok & (z_g < z_top)
+    found, first_p, first_m = squeeze(z_g)
+    ok &= found & (first_p > 0) & (first_m > 0)
+    palm = palm_height(first_p, first_m, z_g)
+    ok &= palm <= z_g + reach + 1e-9
     s_p = (first_p - 0.5) * settings.line_step  # pixels from the centre, > 0
     s_m = (first_m - 0.5) * settings.line_step
 
@@ -229,21 +299,65 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         g_row = at_last.read(scene.grad_row, 0.0) + at_next.read(scene.grad_row, 0.0)
         g_col = at_last.read(scene.grad_col, 0.0) + at_next.read(scene.grad_col, 0.0)
         uphill, has_normal = _gradient_direction(scene, g_row, g_col)
-        return world, -uphill, has_normal, depth
+        # the wall's tilt: on a surface the camera resolves (the drop across the contact no
+        # more than twice the rise one pixel inside, plus jump_tolerance) the slope across
+        # the contact; a jump is a wall the depth cannot resolve, read as vertical
+        step = int(round(1.0 / settings.line_step))
+        r_in = centres[:, 0] + np.maximum(first - 1 - step, 0) * settings.line_step * sign * u[:, 0]
+        c_in = centres[:, 1] + np.maximum(first - 1 - step, 0) * settings.line_step * sign * u[:, 1]
+        at_in = _At(scene.shape, r_in, c_in)
+        p_last = np.stack([at_last.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
+        p_in = np.stack([at_in.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
+        p_next = np.stack([at_next.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rise_in = np.nan_to_num(np.maximum(p_in[:, 2] - p_last[:, 2], 0.0))
+            drop = p_last[:, 2] - p_next[:, 2]
+            run = np.abs(np.sum((p_last[:, :2] - p_next[:, :2]) * uphill, axis=1))
+            resolved = np.isfinite(drop) & (drop <= 2.0 * rise_in + settings.jump_tolerance) & (run > 0)
+            slope = np.where(resolved, np.maximum(drop, 0.0) / np.where(run > 0, run, 1.0), np.inf)
+        tilt = np.arctan2(1.0, slope)  # outward normal above the horizontal, radians
+        return world, -uphill, tilt, has_normal, depth
 
-    p_plus, n_plus, hn_p, depth_p = contact_point(1.0, s_p, first_p)
-    p_minus, n_minus, hn_m, depth_m = contact_point(-1.0, s_m, first_m)
+    p_plus, n_plus, t_plus, hn_p, depth_p = contact_point(1.0, s_p, first_p)
+    p_minus, n_minus, t_minus, hn_m, depth_m = contact_point(-1.0, s_m, first_m)
+
+    # horizontal normals from the outline: the contacts on two lines offset by
+    # +-contour_offset pixels across the closing line give the local tangent (a
+    # symmetric difference, exact to second order on a round outline); the smoothed
+    # gradient stands in where an offset line finds no contact (a corner)
+    u_world = _world_direction(scene, u[:, 0], u[:, 1])
+    d = settings.contour_offset
+    side_first = {}
+    for off in (d, -d):
+        h_off = _lookup(scene.blocking_height, rows + off * u_perp[:, 0:1], cols + off * u_perp[:, 1:2], np.inf)
+        below = h_off <= z_g[:, None]
+        side_first[off] = ((below[:, half:].any(axis=1), np.argmax(below[:, half:], axis=1)),
+                           (below[:, half::-1].any(axis=1), np.argmax(below[:, half::-1], axis=1)))
+    for k, (sign, normal) in enumerate(((1.0, n_plus), (-1.0, n_minus))):
+        (has_a, f_a), (has_b, f_b) = side_first[d][k], side_first[-d][k]
+        s_a, s_b = (f_a - 0.5) * settings.line_step, (f_b - 0.5) * settings.line_step
+        t_row = sign * (s_a - s_b) * u[:, 0] + 2 * d * u_perp[:, 0]
+        t_col = sign * (s_a - s_b) * u[:, 1] + 2 * d * u_perp[:, 1]
+        tangent = _world_direction(scene, t_row, t_col)
+        outline = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+        outline *= np.where(np.sum(outline * sign * u_world, axis=1) < 0, -1.0, 1.0)[:, None]
+        use = has_a & has_b & (f_a > 0) & (f_b > 0)
+        normal[:] = np.where(use[:, None], outline, normal)
     ok &= hn_p & hn_m & np.isfinite(depth_p) & np.isfinite(depth_m)
 
     chord = p_plus[:, :2] - p_minus[:, :2]
     width = np.linalg.norm(chord, axis=1)
     axis_xy = chord / np.where(width > 0, width, 1.0)[:, None]
-    ok &= (width > 0) & (width + 2 * settings.finger_gap <= gripper.max_opening)
+    ok &= (width > 0) & (width + 2 * gripper.pre_open_gap <= gripper.max_opening)
+    planned = np.minimum(width + 2 * settings.width_margin, gripper.max_opening - 2 * gripper.pre_open_gap)
 
-    u_world = _world_direction(scene, u[:, 0], u[:, 1])
+    # friction cone on 3-D normals (horizontal part from the gradient, tilt from the
+    # profile); the object's friction is hidden, so the pads' own coefficient bounds it
     cone = np.arctan(gripper.friction)
-    a_p = np.arccos(np.clip(np.sum(n_plus * u_world, axis=1), -1.0, 1.0))
-    a_m = np.arccos(np.clip(np.sum(n_minus * -u_world, axis=1), -1.0, 1.0))
+    cos_p = np.cos(t_plus) * np.sum(n_plus * u_world, axis=1)
+    cos_m = np.cos(t_minus) * np.sum(n_minus * -u_world, axis=1)
+    a_p = np.arccos(np.clip(np.nan_to_num(cos_p, nan=-1.0), -1.0, 1.0))
+    a_m = np.arccos(np.clip(np.nan_to_num(cos_m, nan=-1.0), -1.0, 1.0))
     worst = np.maximum(a_p, a_m)
     ok &= worst <= cone
 
@@ -254,14 +368,15 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     for sign, dist, depth in ((1.0, s_p, depth_p), (-1.0, s_m, depth_m)):
         ppm = f_mean / np.where(np.isfinite(depth), depth, scene.min_depth)  # pixels per metre
         start = dist + 0.5 * settings.line_step
-        reach = dist + (settings.finger_gap + settings.finger_thickness) * ppm
-        a = (start[:, None] + (reach - start)[:, None] * along)[:, :, None]  # (n, 4, 1)
+        reach_px = dist + (settings.width_margin + gripper.pre_open_gap + gripper.finger_thickness) * ppm
+        a = (start[:, None] + (reach_px - start)[:, None] * along)[:, :, None]  # (n, 4, 1)
         b = (gripper.finger_width * ppm)[:, None, None] * across[:, None, :]  # (n, 1, 3)
         fr = centres[:, 0, None, None] + sign * a * u[:, 0, None, None] + b * u_perp[:, 0, None, None]
         fc = centres[:, 1, None, None] + sign * a * u[:, 1, None, None] + b * u_perp[:, 1, None, None]
         h = _lookup(scene.blocking_height, fr, fc, np.inf)
         h_max = np.maximum(h_max, h.reshape(n, -1).max(axis=1))
-    clearance = z_g - h_max
+    with np.errstate(invalid="ignore"):  # unknown depth under the palm made z_g infinite
+        clearance = z_g - h_max
     ok &= clearance > 0
 
     mid = 0.5 * (s_p - s_m)
@@ -282,7 +397,7 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         quality = np.where(ok, q_fc * q_centroid * q_clear, 0.0)
     quality = np.nan_to_num(quality, nan=0.0)
     return JawEval(quality=quality, pixel=pixel, position=position, axis=axis, width=width, angle=worst,
-                   clearance=clearance)
+                   clearance=clearance, planned_width=planned)
 
 
 def antipodal_seeds(scene: PlannerScene, gripper: ParallelJaw, n: int, rng: np.random.Generator,

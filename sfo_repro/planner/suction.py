@@ -16,18 +16,30 @@ For a candidate pixel with world point ``p``:
   covariance); ``rms`` is the root-mean-square residual, metres, and the
   surface normal ``n`` is the plane's normal turned toward the camera
   (``n_z > 0``); the approach is ``-n``, into the surface;
+* the seal: the cup's ``ring_points`` ring about the approach axis through
+  ``p`` (:func:`sfo_repro.contact.ring_offsets`, the simulator's placement)
+  is projected on the *observed* surface along the approach: each ring point
+  ``x_i + t a`` is moved along ``a`` until its camera depth equals the
+  bilinearly interpolated depth image at its projection (``seal_iterations``
+  Newton steps on ``t``; exact on a plane). The ring is rejected when a
+  projected point falls off the image, on a pixel without depth, or on a
+  pixel of another segment (the ring would have a hole) and when the
+  shared spring model's stretch :func:`sfo_repro.contact.suction_stretch`
+  of the projected ring about ``c = p`` exceeds ``cup.seal_tolerance``;
 
 .. math::
 
     q = \\underbrace{\\mathrm{clip}(1 - \\mathrm{rms} / s_p, 0, 1)}_{\\text{planarity}}
         \\cdot \\underbrace{\\mathrm{clip}(1 - \\theta / \\theta_{max}, 0, 1)}_{\\text{approach angle}}
         \\cdot \\underbrace{\\mathrm{clip}(1 - d / (k\\, r_{seg}), 0, 1)}_{\\text{centroid}}
+        \\cdot \\underbrace{\\mathrm{clip}(1 - \\sigma / \\sigma_{max}, 0, 1)}_{\\text{seal margin}}
 
 with ``theta = arccos(n_z)`` the approach angle from vertical,
 ``s_p = planarity_scale``, ``theta_max = max_approach_angle``, ``d`` the
 horizontal distance of ``p`` to its segment's centroid and ``k r_seg`` the
-segment's size (see :class:`sfo_repro.planner.core.SegmentStats`). Each factor
-and ``q`` lie in [0, 1]; rejected discs get ``q = 0``.
+segment's size (see :class:`sfo_repro.planner.core.SegmentStats`),
+``sigma`` the projected ring's stretch and ``sigma_max = cup.seal_tolerance``.
+Each factor and ``q`` lie in [0, 1]; rejected discs get ``q = 0``.
 """
 
 from __future__ import annotations
@@ -37,6 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sfo_repro.contact import ring_offsets, suction_stretch
 from sfo_repro.grippers import SuctionGripper
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -56,11 +69,14 @@ class SuctionSettings:
         (45 deg: the wrist of a top-down picker cannot tilt much further, and
         a cup on a 45 deg face tends to slide off).
     min_disc_points : a disc with fewer valid points has no reliable plane.
+    seal_iterations : fixed-point steps of the ring's projection along the
+        approach (3; see :func:`project_along`).
     """
 
     planarity_scale: float = 0.002
     max_approach_angle: float = float(np.deg2rad(45.0))
     min_disc_points: int = 6
+    seal_iterations: int = 3
 
 
 @dataclass(frozen=True)
@@ -71,6 +87,8 @@ class SuctionEval:
     position : (n, 3) contact points, world, metres. approach : (n, 3) unit
     vectors into the surface. rms : (n,) plane-fit residual, metres (inf when
     rejected before the fit). angle : (n,) radians from vertical.
+    stretch : (n,) the projected ring's spring stretch (inf when rejected
+    before the ring was projected or the ring has a hole).
     """
 
     quality: np.ndarray
@@ -79,6 +97,7 @@ class SuctionEval:
     approach: np.ndarray
     rms: np.ndarray
     angle: np.ndarray
+    stretch: np.ndarray
 
 
 def disc_offsets(scene: PlannerScene, gripper: SuctionGripper) -> np.ndarray:
@@ -142,6 +161,79 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
 
     q_plan = np.clip(1.0 - rms / settings.planarity_scale, 0.0, 1.0)
     q_angle = np.clip(1.0 - angle / settings.max_approach_angle, 0.0, 1.0)
+    approach = -normal
+    stretch = np.full(len(pixels), np.inf)
+    if ok.any():
+        idx = np.flatnonzero(ok)
+        ring = ring_offsets(approach[idx], gripper) + centre[idx, None, :]  # (k, N, 3)
+        projected, ri, ci, on = project_along(scene, ring, approach[idx], settings.seal_iterations)
+        label = np.where(on, stats.labels[np.clip(ri, 0, H - 1), np.clip(ci, 0, W - 1)], -2)
+        own = stats.labels[pixels[idx, 0], pixels[idx, 1]]
+        hole = (label != own[:, None]).any(axis=1)
+        with np.errstate(invalid="ignore"):
+            sig = suction_stretch(centre[idx], projected, approach[idx], gripper)
+        stretch[idx] = np.where(hole | ~np.isfinite(sig), np.inf, sig)
+    ok &= stretch <= gripper.seal_tolerance
+    q_seal = np.clip(1.0 - stretch / gripper.seal_tolerance, 0.0, 1.0)
+
     q_centroid = stats.centroid_term(pixels, centre[:, :2])
-    quality = np.where(ok, q_plan * q_angle * q_centroid, 0.0)
-    return SuctionEval(quality=quality, pixel=pixels, position=centre, approach=-normal, rms=rms, angle=angle)
+    quality = np.where(ok, q_plan * q_angle * q_centroid * q_seal, 0.0)
+    return SuctionEval(quality=quality, pixel=pixels, position=centre, approach=approach, rms=rms, angle=angle,
+                       stretch=stretch)
+
+
+def _bilinear(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of an (H, W) image at float pixel coordinates
+    (pixel centres at integers); NaN off the image or next to a NaN pixel."""
+    H, W = image.shape
+    r0, c0 = np.floor(rows), np.floor(cols)
+    fr, fc = rows - r0, cols - c0
+    inside = (r0 >= 0) & (r0 + 1 <= H - 1) & (c0 >= 0) & (c0 + 1 <= W - 1)
+    i = np.clip(np.nan_to_num(r0), 0, H - 2).astype(np.intp)
+    j = np.clip(np.nan_to_num(c0), 0, W - 2).astype(np.intp)
+    v = ((1 - fr) * (1 - fc) * image[i, j] + (1 - fr) * fc * image[i, j + 1]
+         + fr * (1 - fc) * image[i + 1, j] + fr * fc * image[i + 1, j + 1])
+    return np.where(inside, v, np.nan)
+
+
+def project_along(scene: PlannerScene, points: np.ndarray, approach: np.ndarray,
+                  iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Project world points on the observed surface along their approach.
+
+    points : (k, N, 3) float64 world points, metres (the ring about each axis).
+    approach : (k, 3) unit approach of each ring (into the surface).
+    Returns ``(projected, rows, cols, on)``: (k, N, 3) the points ``x + t a``
+    whose camera depth equals the bilinear depth image at their projection
+    (NaN where the image has no depth there), and (k, N) int the nearest
+    pixel of each, with (k, N) bool ``on`` = inside the image.
+
+    The fixed-point step ``t += (D - z) / a_z`` (``D`` interpolated depth,
+    ``z`` and ``a_z`` the point's camera depth and the approach's camera-z
+    component) converges when the surface is steeper to the camera than to
+    the approach; the ring starts on the disc's fitted plane, so on a planar
+    surface it is already there.
+    """
+    intr = scene.intrinsics
+    R, t0 = scene.camera_pose[:3, :3], scene.camera_pose[:3, 3]
+    a_cam = np.asarray(approach, np.float64) @ R  # (k, 3) approach in camera axes
+    # floor on a_z: an approach nearly across the optical axis would make huge steps
+    rate = np.maximum(a_cam[:, 2:3], 0.2)
+    x = np.asarray(points, np.float64).copy()
+    depth_img = scene.depth
+    for _ in range(max(1, int(iterations))):
+        cam = (x - t0) @ R
+        z = cam[..., 2]
+        cols = intr.fx * cam[..., 0] / z + intr.cx
+        rows = intr.fy * cam[..., 1] / z + intr.cy
+        d = _bilinear(depth_img, rows, cols)
+        x = x + ((d - z) / rate)[..., None] * approach[:, None, :]
+    cam = (x - t0) @ R
+    with np.errstate(invalid="ignore"):
+        cols = intr.fx * cam[..., 0] / cam[..., 2] + intr.cx
+        rows = intr.fy * cam[..., 1] / cam[..., 2] + intr.cy
+    H, W = depth_img.shape
+    fin = np.isfinite(rows) & np.isfinite(cols)
+    ri = np.rint(np.where(fin, rows, -1)).astype(np.intp)
+    ci = np.rint(np.where(fin, cols, -1)).astype(np.intp)
+    on = fin & (ri >= 0) & (ri < H) & (ci >= 0) & (ci < W)
+    return x, ri, ci, on

@@ -13,7 +13,7 @@ fails for its code), then the seal / friction physics.
 Suction (:class:`~sfo_repro.grippers.SuctionGripper`)
 -----------------------------------------------------
 Rays along the approach ``a`` through the grasp point (the *axis ray*) and
-through ``suction_ring_points`` points on the cup's ring (radius
+through ``cup.ring_points`` points on the cup's ring (radius
 ``cup_diameter / 2`` about the axis, in the plane normal to ``a``). The
 target is the body the axis ray hits first; ``c`` its hit point.
 
@@ -28,10 +28,11 @@ target is the body the axis ray hits first; ``c`` its hit point.
    ``bad_faces[gripper]``.
 6. ``edge_contact`` -- some ring ray misses the target (hits another body
    at or below the contact plane, the bin, or nothing): the ring has a hole.
-7. ``uneven_surface`` -- Dex-Net 3.0's spring model: with ring contacts
-   ``q_i``, the perimeter springs ``|q_{i+1} - q_i|`` (rest ``2 r sin(pi/N)``)
-   and the cone springs from the apex ``c - a h`` (``h =
-   suction_cone_height_ratio * cup_diameter``; rest ``sqrt(r^2 + h^2)``) must
+7. ``uneven_surface`` -- Dex-Net 3.0's spring model
+   (:func:`sfo_repro.contact.suction_stretch`, shared with the planner): with
+   ring contacts ``q_i``, the perimeter springs ``|q_{i+1} - q_i|`` (rest
+   ``2 r sin(pi/N)``) and the cone springs from the apex ``c - a h`` (``h =
+   cup.cone_height_ratio * cup_diameter``; rest ``sqrt(r^2 + h^2)``) must
    all stay within ``seal_tolerance`` (relative) of their rest length.
 8. ``broken_seal`` -- the weight ``m g`` exceeds ``vacuum_force``, or the
    gravity torque about the contact ``m g |(com - c)_xy|`` exceeds
@@ -40,7 +41,7 @@ target is the body the axis ray hits first; ``c`` its hit point.
 Parallel jaw (:class:`~sfo_repro.grippers.ParallelJaw`)
 -------------------------------------------------------
 The grasp centre ``p`` is the point between the fingertips; the jaw is
-pre-opened to ``min(max_opening, grasp.width + 2 jaw_pre_open_gap)`` (to
+pre-opened to ``min(max_opening, grasp.width + 2 jaw.pre_open_gap)`` (to
 ``max_opening`` if the grasp has no width) and descends along ``a`` until
 the fingertips reach ``p``'s height; ``b`` is the closing axis (made normal
 to ``a``).
@@ -54,7 +55,7 @@ the two closing rays (all bodies) from the open fingers to ``p``.
 2. ``width_exceeded`` -- the target's width along ``b`` on the closing line
    (outermost contacts ``h+``, ``h-``) exceeds ``max_opening``.
 3. ``grasp_interference`` -- a finger's descent (6 rays per finger over its
-   ``jaw_finger_thickness`` x ``finger_width`` footprint, outside the opening)
+   ``jaw.finger_thickness`` x ``finger_width`` footprint, outside the opening)
    hits any body more than ``interference_clearance`` above grasp height
    (a planned width smaller than the true one lands a finger on the target), or
    the palm (rays between the fingers) hits any body more than
@@ -79,6 +80,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
+from sfo_repro.contact import ring_offsets, suction_stretch
 from sfo_repro.grippers import Gripper, ParallelJaw, SuctionGripper
 from sfo_repro.objects.model import ObjectModel
 from sfo_repro.records import Grasp, HiddenProperties, Outcome
@@ -151,13 +153,6 @@ def _unit(v) -> np.ndarray:
     if not n > 0:
         raise ValueError("zero-length direction")
     return v / n
-
-
-def perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors ``u, v`` with ``(u, v, a)`` right-handed orthonormal."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = _unit(np.cross(helper, a))
-    return u, np.cross(a, u)
 
 
 def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -236,12 +231,7 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
     s = scene.settings
     p0 = np.asarray(grasp.position, dtype=np.float64)
     a = _unit(grasp.approach)
-    u, v = perpendicular_basis(a)
-    r = cup.cup_diameter / 2
-    n = s.suction_ring_points
-    ang = 2 * np.pi * np.arange(n) / n
-    ring_offsets = r * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
-    origins = np.vstack([p0, p0 + ring_offsets])
+    origins = np.vstack([p0, p0 + ring_offsets(a, cup)])
     L = s.ray_standoff
     hits = scene.cast_rays(origins - a * L, origins + a * L)
     target = int(hits.slot[0])
@@ -264,7 +254,7 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
         return _fail("gripper_placement", target, grasp)
     if other.any():
         return _fail("edge_contact", target, grasp)
-    if suction_stretch(c, ring_pt, a, cup, s) > cup.seal_tolerance:
+    if float(suction_stretch(c, ring_pt, a, cup)) > cup.seal_tolerance:
         return _fail("uneven_surface", target, grasp)
     model = scene.model(target)
     weight = model.mass * s.gravity
@@ -273,21 +263,6 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
     if weight > cup.vacuum_force or weight * lever > cup.torque_limit:
         return _fail("broken_seal", target, grasp)
     return Outcome(success=True, failure_mode=None, object_id=target, executed=grasp)
-
-
-def suction_stretch(c: np.ndarray, ring: np.ndarray, a: np.ndarray, cup: SuctionGripper, settings: SimSettings) -> float:
-    """Largest relative deviation of the cup's springs from rest length.
-
-    c : (3,) contact of the axis; ring : (N, 3) ring contacts in ring order;
-    a : (3,) unit approach. Perimeter springs join neighbouring ring points,
-    cone springs join each to the apex ``c - a h``.
-    """
-    n = len(ring)
-    r = cup.cup_diameter / 2
-    h = settings.suction_cone_height_ratio * cup.cup_diameter
-    perim = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1) / (2 * r * np.sin(np.pi / n))
-    cone = np.linalg.norm(ring - (c - a * h), axis=1) / np.hypot(r, h)
-    return float(max(np.max(np.abs(perim - 1)), np.max(np.abs(cone - 1))))
 
 
 def evaluate_jaw(scene: Scene, grasp: Grasp, jaw: ParallelJaw) -> Outcome:
@@ -300,7 +275,7 @@ def evaluate_jaw(scene: Scene, grasp: Grasp, jaw: ParallelJaw) -> Outcome:
     b = np.asarray(grasp.axis, dtype=np.float64)
     b = _unit(b - np.dot(b, a) * a)
     w_dir = np.cross(a, b)
-    opening = jaw.max_opening if grasp.width is None else min(jaw.max_opening, grasp.width + 2 * s.jaw_pre_open_gap)
+    opening = jaw.max_opening if grasp.width is None else min(jaw.max_opening, grasp.width + 2 * jaw.pre_open_gap)
     half = opening / 2
     L = s.ray_standoff
 
@@ -349,7 +324,7 @@ def jaw_descent_blocked(scene: Scene, p0, a, b, w_dir, jaw: ParallelJaw, half: f
     grasps exactly ``finger_depth`` below the top).
     """
     s = scene.settings
-    t = s.jaw_finger_thickness
+    t = jaw.finger_thickness
     across = np.array([-0.5, 0.0, 0.5]) * jaw.finger_width
     ends = []
     for sign in (1.0, -1.0):

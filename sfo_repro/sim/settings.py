@@ -82,23 +82,16 @@ class SimSettings:
 
     Outcome model
     -------------
+    (The cup's ring and cone springs and the fingers' thickness and pre-open
+    gap are properties of the grippers: :class:`sfo_repro.grippers.SuctionGripper`
+    and :class:`~sfo_repro.grippers.ParallelJaw`, read by the planner too.)
     ray_standoff : metres; rays start this far before the grasp point along
         the approach (above everything in the bin) and run this far past it.
-    suction_ring_points : points on the cup's contact ring (Dex-Net 3.0's
-        perimeter; 16 points = 3.9 mm spacing for a 20 mm cup).
-    suction_cone_height_ratio : apex height of the cup's cone springs above
-        the contact, as a fraction of the cup diameter (1.0). With it a cup
-        tolerates a ~14 deg tilt and a sphere of radius > ~3 cm at 10 %.
     interference_clearance : metres; another body hit by the cup's (or a
         finger's) descent more than this above the contact blocks the
         descent (grasp interference); hits lower than that mean the cup
         overhangs the target's edge (edge contact). 3 mm ~ one collision
         margin plus rounding of a resting contact.
-    jaw_finger_thickness : metres, finger size along the closing axis
-        (6 mm, the planner's assumption for the same fingers).
-    jaw_pre_open_gap : metres; the jaw pre-opens to the grasp's planned
-        width plus this on each side (4 mm, as the planner assumes), capped
-        at ``max_opening``.
     jaw_target_depth : metres; the jaw's target is the first object the
         approach ray through the grasp centre meets no deeper than this
         below the centre.
@@ -150,11 +143,7 @@ class SimSettings:
     exec_angle_std: float = math.radians(2.0)
     # outcome model
     ray_standoff: float = 0.30
-    suction_ring_points: int = 16
-    suction_cone_height_ratio: float = 1.0
     interference_clearance: float = 0.003
-    jaw_finger_thickness: float = 0.006
-    jaw_pre_open_gap: float = 0.004
     jaw_target_depth: float = 0.010
     jaw_probe_half_span: float = 0.15
     placement_ring_contacts: bool = False
