@@ -1,19 +1,11 @@
-"""Perception: from an observation to the segments a policy may use.
-
-``oracle`` is the paper's simulation setting, "an optimal segmentation and
-tracking method": segments are the simulator's ground-truth heap slots, and a
-slot keeps its id for the whole trial. (``estimated`` perception, from depth
-alone, is a later addition.)
-"""
+"""Oracle perception: the paper's simulation setting, "an optimal
+segmentation and tracking method". Segments are the simulator's ground-truth
+heap slots, and a slot keeps its id for the whole trial."""
 
 from __future__ import annotations
 
-from sfo_repro.errors import UserInputError
 from sfo_repro.policies.base import StepView
 from sfo_repro.records import Observation
-
-PERCEPTIONS = ("oracle",)
-
 
 class OraclePerception:
     """Ground-truth segmentation and identities."""
@@ -32,8 +24,3 @@ class OraclePerception:
             grippers=grippers,
         )
 
-
-def make_perception(name: str):
-    if name == "oracle":
-        return OraclePerception()
-    raise UserInputError(f"unknown perception {name!r} (choose from {', '.join(PERCEPTIONS)})")
