@@ -7,6 +7,7 @@ from __future__ import annotations
 from sfo_repro.policies.base import StepView
 from sfo_repro.records import Observation
 
+
 class OraclePerception:
     """Ground-truth segmentation and identities."""
 
