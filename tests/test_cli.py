@@ -1,0 +1,62 @@
+"""Every command: `--help` explains, and bad input gives one line on stderr,
+a non-zero exit and no traceback."""
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+from sfo_repro.cli import COMMAND_MODULES, build_parser
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "sfo_repro", *args], capture_output=True, text=True, timeout=120, cwd=cwd)
+
+
+def test_every_command_module_is_registered_with_help():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    registered = set(sub.choices)
+    built = {m.replace("_", "-") for m in COMMAND_MODULES} | set(COMMAND_MODULES)
+    assert registered <= built
+    for name, p in sub.choices.items():
+        assert p.description, name
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):  # nested actions: each must say what it does
+                assert all(c.help for c in action._choices_actions), name
+            elif action.dest != "help":
+                assert action.help, f"{name} {action.option_strings or action.dest} has no help text"
+
+
+@pytest.mark.parametrize("args", [
+    ("simulate", "--env", "nowhere", "--policy", "markov", "--trials", "1", "--out", "x"),
+    ("simulate", "--env", "both", "--policy", "greedy", "--trials", "1", "--out", "x"),
+    ("simulate", "--env", "both", "--policy", "markov", "--trials", "1", "--seed", "-3", "--out", "x"),
+    ("simulate", "--env", "both", "--policy", "markov", "--trials", "0", "--out", "x"),
+    ("simulate", "--env", "both", "--policy", "markov", "--trials", "1", "--out", "/proc/no/such/dir"),
+    ("render", "--env", "nowhere", "--seed", "1", "--out", "x.png"),
+    ("render", "--env", "both", "--seed", "-1", "--out", "x.png"),
+    ("render", "--env", "both", "--seed", "1", "--out", "/proc/no/such/dir/x.png"),
+    ("objects", "info", "--set", "nothing"),
+    ("objects", "export", "--set", "nothing", "--out", "x"),
+    ("metrics", "/no/such/file.csv"),
+    ("validate", "/no/such/file.csv"),
+    ("reproduce", "--only", "table9", "--out", "x"),
+    ("physical", "add", "/no/such/file.csv"),
+    ("nonsense-command",),
+])
+def test_bad_input_is_one_line_no_traceback(args, tmp_path):
+    res = run(*args, cwd=tmp_path)
+    assert res.returncode != 0
+    assert "Traceback" not in res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    assert "error" in lines[0]
+
+
+def test_top_level_help_lists_commands():
+    res = run("--help")
+    assert res.returncode == 0
+    for cmd in ("simulate", "metrics", "validate", "reproduce", "physical", "objects", "render"):
+        assert cmd in res.stdout
