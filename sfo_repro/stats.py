@@ -138,7 +138,9 @@ def _combine(ma, mb, statistic: str):
     raise ValueError(f"unknown statistic {statistic!r}")
 
 
-def _chunks(total: int, n: int):
+def resample_chunks(total: int, n: int):
+    """Split ``total`` resamples of ``n`` cells each into chunks that keep an
+    index matrix under ``SETTINGS.chunk_cells`` cells (bounded memory)."""
     per = max(1, SETTINGS.chunk_cells // max(n, 1))
     for start in range(0, total, per):
         yield min(per, total - start)
@@ -149,7 +151,7 @@ def _resampled_means(x0, ok, rng, n_resamples, idx_source=None):
     n = len(x0)
     out = np.empty(n_resamples)
     pos = 0
-    for size in _chunks(n_resamples, n):
+    for size in resample_chunks(n_resamples, n):
         idx = rng.integers(0, n, size=(size, n))
         with np.errstate(invalid="ignore", divide="ignore"):
             out[pos:pos + size] = x0[idx].sum(axis=1) / ok[idx].sum(axis=1)
@@ -162,7 +164,7 @@ def _paired_resampled_means(a0, oka, b0, okb, rng, n_resamples):
     n = len(a0)
     ma, mb = np.empty(n_resamples), np.empty(n_resamples)
     pos = 0
-    for size in _chunks(n_resamples, n):
+    for size in resample_chunks(n_resamples, n):
         idx = rng.integers(0, n, size=(size, n))
         with np.errstate(invalid="ignore", divide="ignore"):
             ma[pos:pos + size] = a0[idx].sum(axis=1) / oka[idx].sum(axis=1)
@@ -171,7 +173,9 @@ def _paired_resampled_means(a0, oka, b0, okb, rng, n_resamples):
     return ma, mb
 
 
-def _interval(stats: np.ndarray, level: float) -> tuple[float, float, int]:
+def percentile_interval(stats: np.ndarray, level: float) -> tuple[float, float, int]:
+    """(low, high, n_valid): the central ``level`` percentile interval of the
+    finite resampled statistics."""
     stats = stats[np.isfinite(stats)]
     if len(stats) == 0:
         return float("nan"), float("nan"), 0
@@ -206,9 +210,25 @@ def bootstrap_mean(values, rng: np.random.Generator, *, n_resamples: int = SETTI
     if len(x0) == 0:
         raise UserInputError("no trials to bootstrap")
     stats = _resampled_means(x0, ok, rng, n_resamples)
-    low, high, n_valid = _interval(stats, level)
+    low, high, n_valid = percentile_interval(stats, level)
     return BootstrapResult("mean", _mean(x0, ok), low, high, level, "percentile bootstrap over trials",
                            n_resamples, n_valid, n_a=len(x0))
+
+
+def bootstrap_ratio_of_sums(num, den, rng: np.random.Generator, *, n_resamples: int = SETTINGS.n_resamples,
+                            level: float = SETTINGS.level) -> tuple[float, float, float]:
+    """(estimate, low, high) of sum(num) / sum(den), percentile bootstrap over
+    trials (element i of ``num`` and ``den`` is trial i; both (n,) float).
+    Reliability is num = successes, den = attempts per trial."""
+    _check(n_resamples, level)
+    rng = as_generator(rng)
+    num = np.asarray(num, dtype=np.float64)
+    den = np.asarray(den, dtype=np.float64)
+    if len(num) == 0 or len(den) != len(num):
+        raise UserInputError("ratio of sums needs equal-length, non-empty samples")
+    est = float(num.sum() / den.sum()) if den.sum() > 0 else float("nan")
+    low, high, _ = percentile_interval(_resampled_means(num, den, rng, n_resamples), level)
+    return est, low, high
 
 
 def bootstrap_compare(baseline, other, rng: np.random.Generator, *, paired: bool, statistic: str = "difference",
@@ -237,7 +257,7 @@ def bootstrap_compare(baseline, other, rng: np.random.Generator, *, paired: bool
         ma = _resampled_means(a0, oka, rng, n_resamples)
         mb = _resampled_means(b0, okb, rng, n_resamples)
         method, sizes = "percentile bootstrap, independent samples", {"n_a": len(a0), "n_b": len(b0)}
-    low, high, n_valid = _interval(_combine(ma, mb, statistic), level)
+    low, high, n_valid = percentile_interval(_combine(ma, mb, statistic), level)
     return BootstrapResult(statistic, estimate, low, high, level, method, n_resamples, n_valid, **sizes)
 
 
@@ -270,7 +290,7 @@ def permutation_test(baseline, other, rng: np.random.Generator, *, paired: bool,
             raise UserInputError(f"paired samples differ in length ({len(a0)} vs {len(b0)})")
         dv, dk = b0 - a0, okb - oka
         sa, ka, sb, kb = a0.sum(), oka.sum(), b0.sum(), okb.sum()
-        for size in _chunks(n_permutations, len(a0)):
+        for size in resample_chunks(n_permutations, len(a0)):
             swap = (rng.random((size, len(a0))) < 0.5).astype(np.float64)
             moved, moved_k = swap @ dv, swap @ dk
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -281,7 +301,7 @@ def permutation_test(baseline, other, rng: np.random.Generator, *, paired: bool,
         v0, ok = np.concatenate([a0, b0]), np.concatenate([oka, okb])
         n_a, n = len(a0), len(a0) + len(b0)
         total, total_k = v0.sum(), ok.sum()
-        for size in _chunks(n_permutations, n):
+        for size in resample_chunks(n_permutations, n):
             perm = rng.permuted(np.broadcast_to(np.arange(n), (size, n)), axis=1)[:, :n_a]
             s_a, k_a = v0[perm].sum(axis=1), ok[perm].sum(axis=1)
             with np.errstate(invalid="ignore", divide="ignore"):

@@ -123,7 +123,7 @@ def _row(cid, claim, paper_value, est, low, high, v, rule, quantity, data):
 
 
 def _reliability_interval(log, rng, n_resamples, level):
-    from sfo_repro.report.tables import bootstrap_ratio_of_sums
+    from sfo_repro.stats import bootstrap_ratio_of_sums
 
     t = per_trial_table(log)
     return bootstrap_ratio_of_sums(t["r"].to_numpy(), t["attempts"].to_numpy(), rng,

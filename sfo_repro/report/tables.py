@@ -10,7 +10,7 @@ implementation of SFR, MSL, MPPH, POSP, reliability); intervals:
   resample's mean, as in :mod:`sfo_repro.stats`);
 - reliability (sum r / sum attempts, a ratio of sums) and MSL (the median of
   the failure-run lengths pooled over the group's trials): the same
-  percentile bootstrap over trials, written here (:func:`bootstrap_ratio_of_sums`,
+  percentile bootstrap over trials (:func:`sfo_repro.stats.bootstrap_ratio_of_sums`,
   :func:`bootstrap_pooled_quantile`) because they are not means of per-trial
   values. A resample draws trials with replacement and pools *their* runs, so
   the interval reflects between-heap variation, not run-to-run.
@@ -48,7 +48,9 @@ from sfo_repro.errors import UserInputError
 from sfo_repro.metrics import SETTINGS as METRIC_SETTINGS, compute_metrics, per_trial_table
 from sfo_repro.paths import data_dir
 from sfo_repro.rng import as_generator
-from sfo_repro.stats import SETTINGS as STATS_SETTINGS, bootstrap_mean
+from sfo_repro.stats import (
+    SETTINGS as STATS_SETTINGS, bootstrap_mean, bootstrap_ratio_of_sums, percentile_interval, resample_chunks,
+)
 
 
 @dataclass(frozen=True)
@@ -216,43 +218,6 @@ def table1_sim(log: pd.DataFrame, failures_csv: str | Path | None = None,
 # bootstrap helpers for non-mean statistics
 
 
-def _chunks(total: int, n: int):
-    per = max(1, SETTINGS.chunk_cells // max(n, 1))
-    for start in range(0, total, per):
-        yield min(per, total - start)
-
-
-def _percentiles(stats: np.ndarray, level: float) -> tuple[float, float]:
-    stats = stats[np.isfinite(stats)]
-    if len(stats) == 0:
-        return float("nan"), float("nan")
-    tail = 100.0 * (1.0 - level) / 2.0
-    low, high = np.percentile(stats, [tail, 100.0 - tail])
-    return float(low), float(high)
-
-
-def bootstrap_ratio_of_sums(num, den, rng: np.random.Generator, *, n_resamples: int = STATS_SETTINGS.n_resamples,
-                            level: float = SETTINGS.level) -> tuple[float, float, float]:
-    """(estimate, low, high) of sum(num) / sum(den), percentile bootstrap over
-    trials (element i of ``num`` and ``den`` is trial i; both (n,) float).
-    Reliability is num = successes, den = attempts per trial."""
-    rng = as_generator(rng)
-    num = np.asarray(num, dtype=np.float64)
-    den = np.asarray(den, dtype=np.float64)
-    n = len(num)
-    if n == 0 or len(den) != n:
-        raise UserInputError("ratio of sums needs equal-length, non-empty samples")
-    est = float(num.sum() / den.sum()) if den.sum() > 0 else float("nan")
-    out = np.empty(n_resamples)
-    pos = 0
-    for size in _chunks(n_resamples, n):
-        idx = rng.integers(0, n, size=(size, n))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out[pos:pos + size] = num[idx].sum(axis=1) / den[idx].sum(axis=1)
-        pos += size
-    return (est, *_percentiles(out, level))
-
-
 def histogram_quantile(hist: np.ndarray, q: float) -> np.ndarray:
     """numpy's linear-interpolation quantile of integer samples given as
     histograms.
@@ -295,12 +260,13 @@ def bootstrap_pooled_quantile(hists: np.ndarray, q: float, rng: np.random.Genera
     out = np.empty(n_resamples)
     pos = 0
     per_trial_cells = hists.shape[1] * n
-    for size in _chunks(n_resamples, per_trial_cells):
+    for size in resample_chunks(n_resamples, per_trial_cells):
         idx = rng.integers(0, n, size=(size, n))
         pooled = hists[idx].sum(axis=1)  # (size, L)
         out[pos:pos + size] = histogram_quantile(pooled, q)
         pos += size
-    return (est, *_percentiles(out, level))
+    low, high, _ = percentile_interval(out, level)
+    return est, low, high
 
 
 def failure_run_histograms(log: pd.DataFrame, trial_keys: Sequence[str] = ("source", "env", "policy", "trial"),
@@ -529,11 +495,11 @@ def table3_correlation(log: pd.DataFrame, rng: np.random.Generator, *,
             est = float(_correlation(x, y, method)) if len(x) > 2 else float("nan")
             stats = np.empty(n_resamples)
             pos = 0
-            for size in _chunks(n_resamples, len(x)):
+            for size in resample_chunks(n_resamples, len(x)):
                 idx = np.concatenate([s[rng.integers(0, len(s), size=(size, len(s)))] for s in strata], axis=1)
                 stats[pos:pos + size] = _correlation(x[idx], y[idx], method)
                 pos += size
-            low, high = _percentiles(stats, level)
+            low, high, _ = percentile_interval(stats, level)
             rows.append(dict(metric=metric, method=method, unit="trials", estimate=est, ci_low=low, ci_high=high,
                              n=len(x), our_sign=_sign(low, high), paper_value=float("nan"), paper_sign="negative",
                              n_resamples=n_resamples,
