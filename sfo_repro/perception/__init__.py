@@ -3,21 +3,29 @@ policy may use.
 
 - ``oracle`` (:mod:`~sfo_repro.perception.oracle`): the simulator's ground
   truth, the paper's "optimal segmentation and tracking".
+- ``estimated`` (:mod:`~sfo_repro.perception.estimated`): Euclidean
+  clustering of the depth image's point cloud, tracked across steps by size,
+  position and a learned embedding (:mod:`~sfo_repro.perception.embedding`,
+  torch, imported on the first view). Keeps per-trial state: call
+  ``reset()`` at the start of every trial.
 """
 
 from __future__ import annotations
 
 from sfo_repro.errors import UserInputError
+from sfo_repro.perception.estimated import EstimatedPerception
 from sfo_repro.perception.oracle import OraclePerception
 
-PERCEPTIONS = ("oracle",)
+PERCEPTIONS = ("oracle", "estimated")
 
 
 def make_perception(name: str):
     """A fresh perception by name; unknown names raise :class:`UserInputError`."""
     if name == "oracle":
         return OraclePerception()
+    if name == "estimated":
+        return EstimatedPerception()
     raise UserInputError(f"unknown perception {name!r} (choose from {', '.join(PERCEPTIONS)})")
 
 
-__all__ = ["PERCEPTIONS", "OraclePerception", "make_perception"]
+__all__ = ["PERCEPTIONS", "EstimatedPerception", "OraclePerception", "make_perception"]

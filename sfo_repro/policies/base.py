@@ -34,6 +34,9 @@ class StepView:
     identities : segment id -> persistent object identity (the oracle: the
         object's id in its set), used by the cache policy across heaps.
     grippers : the robot's gripper names in their fixed order.
+    embeddings : segment id -> (D,) float32 unit embedding of the segment's
+        depth crop (:mod:`sfo_repro.perception.embedding`), or None when the
+        perception gives none (the oracle); the cache policy matches on them.
     """
 
     observation: Observation
@@ -41,6 +44,7 @@ class StepView:
     world_points: np.ndarray
     identities: dict[int, int]
     grippers: tuple[str, ...]
+    embeddings: dict[int, np.ndarray] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
