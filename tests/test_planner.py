@@ -381,3 +381,74 @@ def test_jaw_is_raised_until_the_palm_clears_a_taller_part_between_the_contacts(
 def test_jaw_is_rejected_when_the_raised_grasp_would_miss_its_centre():
     scene = _palm_scene(tower_top=0.080)
     assert _eval_at(scene, -0.010, 0.0).quality[0] == 0.0
+
+
+# --- calibration of the jaw model (conservative friction, robust quality) --------------------
+
+
+def _jaw_at_centre(obs, gripper, settings):
+    from sfo_repro.planner import JawSettings  # noqa: F401  (settings is a JawSettings)
+    from sfo_repro.planner.jaw import evaluate_jaw
+
+    scene = prepare(obs)
+    stats = segment_stats(scene, None)
+    centre = np.array([[scene.intrinsics.cy, scene.intrinsics.cx]])
+    return evaluate_jaw(scene, stats, scene.object, gripper, centre, np.array([0.0]), settings)
+
+
+def test_jaw_planner_assumes_object_friction_0_5():
+    from sfo_repro.planner import JawSettings
+
+    assert JawSettings().assumed_object_friction == 0.5
+    # a box turned 20 deg: the contacts are observed at 26.57 deg (the outline's pixel staircase),
+    # the edge of a 0.5 cone; grippy 0.8 pads do not widen the cone the planner trusts
+    obs = render([box_on_floor((0.03, 0.08, 0.04), yaw=np.radians(20.0))])
+    grippy = ParallelJaw("grippy", friction=0.8)
+    ev = _jaw_at_centre(obs, grippy, JawSettings())
+    assert np.degrees(ev.angle[0]) == pytest.approx(np.degrees(np.arctan(0.5)), abs=0.01)
+    assert ev.quality[0] == pytest.approx(0.0, abs=1e-9)
+    trusting = _jaw_at_centre(obs, grippy, JawSettings(assumed_object_friction=1.0))
+    stickier = _jaw_at_centre(obs, ParallelJaw("sticky", friction=1.0), JawSettings(assumed_object_friction=1.0))
+    assert trusting.quality[0] > 0.25
+    # only the cone changed: q_fc = 1 - angle / arctan(mu), the other factors are equal
+    a = ev.angle[0]
+    ratio = (1 - a / np.arctan(1.0)) / (1 - a / np.arctan(0.8))
+    assert stickier.quality[0] / trusting.quality[0] == pytest.approx(ratio, rel=1e-9)
+
+
+def test_jaw_contact_beside_the_centre_keeps_its_observed_slope():
+    from sfo_repro.planner import JawSettings
+    from sfo_repro.planner.jaw import evaluate_jaw
+
+    # a slab tilted 55 deg about world x: its top is a steep slope the camera resolves. A grasp
+    # centred on the slope with the palm forcing the grasp height up to the centre puts the lower
+    # contact next to the centre; its tilt must count (it used to read as a vertical wall)
+    obs = render([box_on_floor((0.03, 0.10, 0.01), tilt=np.radians(55.0))])
+    scene = prepare(obs)
+    stats = segment_stats(scene, None)
+    rows, cols = np.nonzero(scene.object)
+    col = float(np.median(cols))
+    qs = []
+    for row in range(rows.min() + 2, rows.max() - 1):
+        ev = evaluate_jaw(scene, stats, scene.object, JAW, np.array([[row, col]]), np.array([np.pi / 2]), JawSettings())
+        qs.append((ev.quality[0], ev.angle[0]))
+    # closing up the slope: a 55 deg face leans 35 deg from the closing line, outside the 26.6 deg cone
+    assert all(q == 0.0 for q, _ in qs)
+
+
+def test_robust_jaw_quality_reranks_and_keeps_every_candidate(narrow_box):
+    from sfo_repro.planner import JawSettings
+
+    assert JawSettings().robust_samples == 8 and JawSettings().robust_pool == 40
+    assert JawSettings().robust_position_std == 0.002
+    assert JawSettings().robust_angle_std == pytest.approx(np.radians(2.0))
+    nominal = plan_grasps(narrow_box, [JAW], rng(), settings=PlannerSettings(jaw=JawSettings(robust_samples=0)))["jaw"]
+    robust = plan_grasps(narrow_box, [JAW], rng())["jaw"]
+    assert nominal and robust
+    # a 2 deg turn costs the friction factor: the robust best lies below the nominal best
+    assert robust[0].quality < nominal[0].quality
+    assert all(0 < g.quality <= 1 for g in robust)
+    assert [g.quality for g in robust] == sorted((g.quality for g in robust), reverse=True)
+    # same seed, same result
+    again = plan_grasps(narrow_box, [JAW], rng())["jaw"]
+    assert [g.position for g in again] == [g.position for g in robust]

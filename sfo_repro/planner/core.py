@@ -24,7 +24,8 @@ samples live in (row, col) pixels, jaw samples in (row, col,
 a cos 2 phi, a sin 2 phi), so that an axis and its reverse are one point.
 The generator is consumed gripper by gripper, in the order given. All
 scored samples with quality > 0 are ranked best first (ties keep sampling
-order), thinned so that no two lie within ``dedup_radius`` pixels, and cut
+order; jaw samples by their robust quality, see
+:class:`~sfo_repro.planner.jaw.JawSettings`), thinned so that no two lie within ``dedup_radius`` pixels, and cut
 to ``max_candidates``.
 
 Segments: ``Grasp.segment`` is ``segments[pixel]`` (or the connected-component
@@ -314,18 +315,22 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng) -> list[Grasp]:
     def score(x: np.ndarray) -> np.ndarray:
         angle = 0.5 * np.arctan2(x[:, 3], x[:, 2])
         ev = evaluate_jaw(scene, stats, allowed, gripper, x[:, :2], angle, js)
-        evals.append(ev)
+        evals.append((x[:, :2].copy(), angle, ev))
         return ev.quality
 
     floor = np.array([js.position_floor, js.position_floor, A * A * js.angle_floor, A * A * js.angle_floor])
     cross_entropy(seeds, score, floor, rng, s.cem)
-    q = np.concatenate([e.quality for e in evals])
-    pix = np.concatenate([e.pixel for e in evals])
-    pos = np.concatenate([e.position for e in evals])
-    axis = np.concatenate([e.axis for e in evals])
-    width = np.concatenate([e.planned_width for e in evals])
+    q = np.concatenate([e[2].quality for e in evals])
+    pix = np.concatenate([e[2].pixel for e in evals])
+    pos = np.concatenate([e[2].position for e in evals])
+    axis = np.concatenate([e[2].axis for e in evals])
+    width = np.concatenate([e[2].planned_width for e in evals])
+    centre = np.concatenate([e[0] for e in evals])
+    ang = np.concatenate([e[1] for e in evals])
     valid = np.flatnonzero(q > 0)
     order = valid[np.argsort(-q[valid], kind="stable")]
+    if js.robust_samples > 0 and order.size:
+        q, order = _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng)
     out = []
     for i in _dedup(pix, order, s.dedup_radius, s.max_candidates):
         px = (int(pix[i, 0]), int(pix[i, 1]))
@@ -334,6 +339,32 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng) -> list[Grasp]:
                          axis=tuple(float(v) for v in axis[i]), width=float(width[i]),
                          segment=_segment_of(stats, px)))
     return out
+
+
+def _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng):
+    """Dex-Net's robust quality for the best jaw samples: the mean analytic
+    quality over the nominal grasp and ``js.robust_samples`` draws of it
+    perturbed as the robot executes it (centre N(0, ``robust_position_std``) per horizontal
+    axis, closing direction N(0, ``robust_angle_std``)). The best
+    ``js.robust_pool`` distinct pixels (by nominal quality) are re-scored; the
+    others keep quality 0. Returns (qualities, order) over all samples."""
+    pool = _dedup(pix, order, 0.0, js.robust_pool)
+    idx = np.asarray(pool, np.int64)
+    k = js.robust_samples
+    depth = scene.depth[pix[idx, 0], pix[idx, 1]]
+    depth = np.where(np.isfinite(depth), depth, scene.min_depth)
+    sigma_px = js.robust_position_std * 0.5 * (scene.intrinsics.fx + scene.intrinsics.fy) / depth  # (m,)
+    d_c = rng.normal(0.0, 1.0, (len(idx), k, 2)) * sigma_px[:, None, None]
+    d_a = rng.normal(0.0, js.robust_angle_std, (len(idx), k))
+    c = (centre[idx][:, None, :] + d_c).reshape(-1, 2)
+    a = (ang[idx][:, None] + d_a).reshape(-1)
+    ev = evaluate_jaw(scene, stats, allowed, gripper, c, a, js)
+    # the nominal grasp is one of the k + 1 draws, so every candidate the nominal
+    # quality admits stays a candidate (robustness re-ranks, it does not remove)
+    robust = (q[idx] + ev.quality.reshape(len(idx), k).sum(axis=1)) / (k + 1)
+    out = np.zeros_like(q)
+    out[idx] = robust
+    return out, idx[np.argsort(-robust, kind="stable")]
 
 
 def plan(scene: PlannerScene, grippers: Sequence[Gripper], rng: np.random.Generator, *,

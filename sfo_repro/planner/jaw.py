@@ -37,8 +37,12 @@ A candidate is a centre pixel ``c`` and an image-plane closing direction
    the surface is resolved there (drop at most twice the rise one pixel
    further in plus ``jump_tolerance``), and ``m = inf`` (a vertical wall)
    at a jump the camera cannot resolve. The angle ``alpha = arccos(cos tau (n_h . u))`` to the closing
-   line must be at most ``arctan(gripper.friction)`` (the simulator's cone
-   uses ``min(gripper, object)`` friction; the object's is hidden).
+   line must be at most ``arctan(min(gripper.friction,
+   assumed_object_friction))``: the simulator's cone uses ``min(gripper,
+   object)`` friction and the object's is hidden, so the planner assumes a
+   conservative 0.5 for it (the low end of Dex-Net's 0.5-1.0 parallel-jaw
+   friction range, and the coefficient of Dex-Net's and EGAD's analytic
+   metrics).
 5. Collision: each finger sweeps a ``finger_width``-wide strip from the
    contact out to ``width_margin + pre_open_gap + finger_thickness`` beyond
    it; anything in either strip higher than ``z_g`` (or off the image, or
@@ -124,6 +128,20 @@ class JawSettings:
         normals snap to the pixel lattice and were off by up to 12 deg).
     position_floor, angle_floor : variance floors of the mixture, px^2 and
         embedding units^2 (before ``angle_scale``).
+    assumed_object_friction : the object's friction coefficient the planner
+        assumes (it cannot see it); the cone uses ``min(pads, this)``. 0.5:
+        Dex-Net's nominal coefficient. Before, the planner used the pads'
+        own 0.8 for EGAD's ``jaw_b`` while the simulator used min(0.8, 0.5),
+        and 28-31 deg contacts it accepted slipped.
+    robust_samples, robust_pool, robust_position_std, robust_angle_std :
+        Dex-Net's labels are *robust* qualities (expected quality under pose
+        uncertainty). After the cross-entropy search the ``robust_pool`` (40)
+        best distinct pixels are re-scored as the mean quality of the nominal
+        grasp and ``robust_samples`` (8) perturbed copies: centre N(0,
+        ``robust_position_std``) per horizontal axis, closing direction N(0,
+        ``robust_angle_std``), the robot's execution error (2 mm, 2 deg,
+        :class:`sfo_repro.sim.settings.SimSettings`). Re-ranks, never removes
+        a candidate. 0 samples = nominal quality only.
     """
 
     depth_fraction: float = 0.5
@@ -141,6 +159,11 @@ class JawSettings:
     gradient_sigma: float = 2.0
     position_floor: float = 1.0
     angle_floor: float = 0.01
+    assumed_object_friction: float = 0.5
+    robust_samples: int = 8
+    robust_pool: int = 40
+    robust_position_std: float = 0.002
+    robust_angle_std: float = float(np.deg2rad(2.0))
 
 
 @dataclass(frozen=True)
@@ -303,8 +326,11 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         # more than twice the rise one pixel inside, plus jump_tolerance) the slope across
         # the contact; a jump is a wall the depth cannot resolve, read as vertical
         step = int(round(1.0 / settings.line_step))
-        r_in = centres[:, 0] + np.maximum(first - 1 - step, 0) * settings.line_step * sign * u[:, 0]
-        c_in = centres[:, 1] + np.maximum(first - 1 - step, 0) * settings.line_step * sign * u[:, 1]
+        # one pixel further in along the inward direction, past the centre if the contact is
+        # next to it (clamping at the centre made rise_in 0 there and read every visible
+        # slope beside the centre as an unresolved, vertical wall)
+        r_in = centres[:, 0] + (first - 1 - step) * settings.line_step * sign * u[:, 0]
+        c_in = centres[:, 1] + (first - 1 - step) * settings.line_step * sign * u[:, 1]
         at_in = _At(scene.shape, r_in, c_in)
         p_last = np.stack([at_last.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
         p_in = np.stack([at_in.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
@@ -352,8 +378,9 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     planned = np.minimum(width + 2 * settings.width_margin, gripper.max_opening - 2 * gripper.pre_open_gap)
 
     # friction cone on 3-D normals (horizontal part from the gradient, tilt from the
-    # profile); the object's friction is hidden, so the pads' own coefficient bounds it
-    cone = np.arctan(gripper.friction)
+    # profile); the object's friction is hidden, so the contact's coefficient is the pads'
+    # bounded by a conservative guess for the object (the simulator takes the minimum)
+    cone = np.arctan(min(gripper.friction, settings.assumed_object_friction))
     cos_p = np.cos(t_plus) * np.sum(n_plus * u_world, axis=1)
     cos_m = np.cos(t_minus) * np.sum(n_minus * -u_world, axis=1)
     a_p = np.arccos(np.clip(np.nan_to_num(cos_p, nan=-1.0), -1.0, 1.0))
