@@ -138,7 +138,8 @@ ATTEMPT_COLUMNS = tuple(f.name for f in fields(Attempt))
 def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, trial: int,
               perception, timing: TimingModel, max_failures: int = MAX_FAILURES,
               radius: float = 0.015, min_radius: float | None = None,
-              perception_name: str = "oracle") -> tuple[list[Attempt], str]:
+              perception_name: str = "oracle", reuse_scene: bool = True,
+              perf: dict | None = None) -> tuple[list[Attempt], str]:
     """Run one policy on one heap; returns (attempt rows, end reason).
 
     End reasons: ``"cleared"`` (a), ``"no_grasp"`` (b), ``"max_failures"`` (c).
@@ -148,12 +149,22 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
     so it is stochastic from attempt to attempt, as Dex-Net's CEM policy is,
     while attempt ``n`` of every policy on a heap uses the same numbers
     (common random numbers). Execution noise comes from stream ``exec``.
-    The planner's per-observation work is done once per heap state.
+    The planner's per-observation work is done once per heap state
+    (``reuse_scene``; False re-observes and re-prepares every attempt, the
+    naive mode of ``sfo-repro bench``, with the same rows).
+
+    perf : ``None``, or a dict accumulating wall seconds under ``"load"``
+        (rebuilding the heap's world) and ``"planning"`` (observation,
+        perception, masks, planning and choice, rendering included: the
+        simulator's own ``perf`` splits rendering out).
     """
     from sfo_repro.planner import plan, prepare
 
     exec_rng = trial_rng(seed, trial, "exec")
+    t_load = time.perf_counter() if perf is not None else 0.0
     sim.load(heap, objects)
+    if perf is not None:
+        perf["load"] = perf.get("load", 0.0) + time.perf_counter() - t_load
     policy.reset()
     names = env.gripper_names
     plan_s, exec_s = timing.attempt(env)
@@ -164,7 +175,7 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
     scene = view = None
     while sim.remaining:
         t0 = time.perf_counter()
-        if scene is None:  # the world changed (or first step): observe and prepare once
+        if scene is None or not reuse_scene:  # the world changed (or first step): observe and prepare once
             obs = sim.observe()
             view = perception.view(obs, heap.object_ids, names)
             scene = prepare(obs)
@@ -174,6 +185,8 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
             if any(candidates.values()) or not policy.relax():
                 break
         grasp = policy.choose(candidates, names)
+        if perf is not None:
+            perf["planning"] = perf.get("planning", 0.0) + time.perf_counter() - t0
         if grasp is None:
             end = "no_grasp"
             break

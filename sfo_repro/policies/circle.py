@@ -43,24 +43,49 @@ class CirclePolicy(Policy):
     (:func:`~sfo_repro.policies.masks.disc_mask`).
 
     State: ``discs`` (gripper, centre, radius).
+
+    Speed: a disc's pixel mask depends only on the view and the disc, so it
+    is computed once per view (a failure streak on an unchanged heap adds one
+    disc per step but re-uses the others); ``cache_masks = False`` (the
+    naive mode of ``sfo-repro bench``) recomputes every disc every step.
+    The masks are the same either way.
     """
 
     name = "circle"
+    cache_masks = True
 
     def __init__(self, radius: float = DEFAULT_RADIUS):
         if not radius > 0:
             raise ValueError(f"radius must be > 0, got {radius}")
         self.radius = float(radius)
         self.discs: list[Disc] = []
+        self._mask_view: StepView | None = None
+        self._mask_cache: dict[tuple, np.ndarray] = {}
 
     def reset(self) -> None:
         self.discs = []
+        self._mask_view = None
+        self._mask_cache = {}
+
+    def _disc_mask(self, view: StepView, centre, radius: float) -> np.ndarray:
+        """(H, W) bool pixels of one disc in ``view`` (cached per view; never
+        mutated by callers: :meth:`masks` combines into new arrays)."""
+        if not self.cache_masks:
+            return disc_mask(view.world_points, np.asarray(centre), radius)
+        if self._mask_view is not view:
+            self._mask_view = view
+            self._mask_cache = {}
+        key = (tuple(float(c) for c in centre), float(radius))
+        m = self._mask_cache.get(key)
+        if m is None:
+            m = self._mask_cache[key] = disc_mask(view.world_points, np.asarray(centre), radius)
+        return m
 
     def masks(self, view: StepView) -> dict[str, np.ndarray]:
         out: dict[str, np.ndarray] = {}
         for d in self.discs:
-            m = disc_mask(view.world_points, np.asarray(d.centre), d.radius)
-            out[d.gripper] = out[d.gripper] | m if d.gripper in out else m
+            m = self._disc_mask(view, d.centre, d.radius)
+            out[d.gripper] = out[d.gripper] | m if d.gripper in out else m.copy()
         return out
 
     def _lift_discs_on_success(self, grasp: Grasp) -> None:
@@ -118,7 +143,7 @@ class SwapPolicy(CirclePolicy):
             return super().masks(view)
         _, other, x = self.pending
         base = super().masks(view)
-        near = disc_mask(view.world_points, np.asarray(x), self.near_radius)
+        near = self._disc_mask(view, x, self.near_radius)
         # the swap attempt: only `other`, and only near x
         out = {g: np.ones(view.shape, dtype=bool) for g in view.grippers if g != other}
         out[other] = ~near | base[other] if other in base else ~near

@@ -21,6 +21,15 @@ Memory. ``resetSimulation`` frees every shape and body: resident memory
 stays flat over 200 :meth:`Simulator.load` cycles of a 12-object heap
 (measured, SFO set), so one simulator can serve a worker for a whole run.
 
+Speed. Settling after a pick stops as soon as the heap is at rest
+(``settle_to_rest``), observations are rendered only when the world changed
+since the last render (``cache_render``; a :meth:`load` of the heap loaded
+last reuses that heap's first render, the world being identical), and
+``perf`` -- ``None`` unless a benchmark sets it to a dict -- accumulates
+wall seconds per phase (``settle``, ``render``, ``outcome``). Both flags off
+is the *naive* simulator of ``sfo-repro bench``: a fixed
+``resettle_max_steps`` after every pick and a fresh render per observation.
+
 Determinism. :meth:`Simulator.load` calls ``resetSimulation`` and rebuilds
 the same bodies in the same order with ``deterministicOverlappingPairs``, so
 loading a heap gives the same world (bit-identical observations, identical
@@ -34,6 +43,7 @@ import hashlib
 import os
 import shutil
 import tempfile
+import time
 import weakref
 from collections.abc import Sequence
 
@@ -70,10 +80,24 @@ class Simulator:
     settings : the world's constants.
     version : int, increases whenever the world changes (load, pick,
         world-building calls); observations are cached per version.
+    settle_to_rest : after a successful pick, step only until the heap is at
+        rest (True, the default) or always ``resettle_max_steps`` (naive).
+        Heap generation always settles to rest.
+    cache_render : render only when the world changed (True) or on every
+        :meth:`observe` (naive). Same images either way.
+    perf : ``None``, or a dict that accumulates wall seconds under
+        ``"settle"``, ``"render"``, ``"outcome"`` (and step counts under
+        ``"settle_steps"``); off costs one ``is None`` test per call.
     """
 
-    def __init__(self, settings: SimSettings = SimSettings()):
+    def __init__(self, settings: SimSettings = SimSettings(), *, settle_to_rest: bool = True,
+                 cache_render: bool = True):
         self.settings = settings
+        self.settle_to_rest = bool(settle_to_rest)
+        self.cache_render = bool(cache_render)
+        self.perf: dict[str, float] | None = None
+        # (heap, version right after its load, observation): the first render of the heap loaded last
+        self._load_render: tuple[object, int, Observation] | None = None
         self._client = p.connect(p.DIRECT)
         self._tmp = tempfile.mkdtemp(prefix="sfo_sim_")
         self._finalizer = weakref.finalize(self, _cleanup, self._client, self._tmp)
@@ -259,6 +283,13 @@ class Simulator:
             self._slot_hidden[slot] = hidden
         self._heap = heap
         self._touch()
+        lr = self._load_render
+        if self.cache_render and lr is not None and lr[0] is heap and lr[2] is not None:
+            # loading rebuilds an identical world, so it looks exactly as it did after the last load
+            self._obs_cache = (self.version, lr[2])
+            self._load_render = (heap, self.version, lr[2])
+        else:
+            self._load_render = (heap, self.version, None)
 
     @property
     def heap(self):
@@ -308,8 +339,15 @@ class Simulator:
         fresh copies. With ``settings.depth_noise_std > 0`` Gaussian noise is
         added to the depth (float32) and ``rng`` is required.
         """
-        if self._obs_cache is None or self._obs_cache[0] != self.version:
+        if not self.cache_render or self._obs_cache is None or self._obs_cache[0] != self.version:
+            perf = self.perf
+            t0 = time.perf_counter() if perf is not None else 0.0
             self._obs_cache = (self.version, camera.render(self._client, self.settings, self._uid_lookup()))
+            if perf is not None:
+                perf["render"] = perf.get("render", 0.0) + time.perf_counter() - t0
+            lr = self._load_render
+            if lr is not None and lr[1] == self.version and lr[2] is None:
+                self._load_render = (lr[0], lr[1], self._obs_cache[1])
         obs = self._obs_cache[1]
         depth = obs.depth.copy()
         if self.settings.depth_noise_std > 0:
@@ -358,14 +396,27 @@ class Simulator:
         """Execute a grasp: noise, ground-truth outcome, and on success the
         object leaves the bin and the heap re-settles (``resettle_max_steps``).
         A failure leaves the world unchanged."""
+        perf = self.perf
+        t0 = time.perf_counter() if perf is not None else 0.0
         executed = self.perturb(grasp, rng)
         outcome = evaluate(self, executed, gripper)
+        if perf is not None:
+            t1 = time.perf_counter()
+            perf["outcome"] = perf.get("outcome", 0.0) + t1 - t0
         if outcome.success:
             slot = outcome.object_id
             uid = self._slot_uid.pop(slot)
             del self._uid_slot[uid]
             self.despawn(uid)
-            self.settle(list(self._slot_uid.values()), self.settings.resettle_max_steps)
+            n_max = self.settings.resettle_max_steps
+            if self.settle_to_rest:
+                _, steps = self.settle(list(self._slot_uid.values()), n_max)
+            else:
+                self.step(n_max)
+                steps = n_max
+            if perf is not None:
+                perf["settle"] = perf.get("settle", 0.0) + time.perf_counter() - t1
+                perf["settle_steps"] = perf.get("settle_steps", 0) + steps
         return outcome
 
 

@@ -1,0 +1,105 @@
+"""The benchmark at tiny scale: structure and step counts, never timing; and
+the speed-ups are exact (switching them off gives the same attempt log)."""
+
+import json
+from dataclasses import asdict
+
+import pytest
+
+from sfo_repro.bench import MODES, PHASES, BenchSettings, format_report, run_bench
+from sfo_repro.cli import main
+from sfo_repro.objects.sets import load_object_set
+from sfo_repro.perception import make_perception
+from sfo_repro.policies import make_policy
+from sfo_repro.runner import RunConfig, make_heap, run_trial
+from sfo_repro.sim import Simulator
+from sfo_repro.sim.settings import SimSettings
+
+TINY = BenchSettings(envs=("both",), policies=("swap",), trials=1, repeat=1, scaling_trials=0,
+                     memory_trials=3, memory_samples=3, bootstrap_trials=300, bootstrap_resamples=50)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return run_bench(TINY, progress=False)
+
+
+def test_bench_reports_every_figure_for_both_modes(tiny):
+    assert tiny["settings"] == asdict(TINY)
+    both = tiny["envs"]["both"]
+    for mode in MODES:
+        r = both[mode]
+        assert r["trials"] == 1  # 1 heap x 1 policy
+        assert set(r["split_s_per_trial"]) == set(PHASES)
+        assert all(v >= 0 for v in r["split_s_per_trial"].values())
+        # the phases (bar "other", the remainder) never exceed the total
+        assert sum(r["split_s_per_trial"][p] for p in PHASES if p != "other") <= r["s_per_trial"] * (1 + 1e-9)
+        assert r["trials_per_s"] == pytest.approx(1 / r["s_per_trial"])
+        assert r["attempts"] >= r["picks"] >= 1
+    assert both["naive_over_optimised"] > 0
+    mem = tiny["memory"]
+    assert mem["trials"] == 3 and [s["trials"] for s in mem["samples"]] == [0, 1, 2, 3]
+    assert tiny["bootstrap"]["trials"] == 300 and tiny["bootstrap"]["resamples"] == 50
+    assert "scaling" not in tiny
+    assert tiny["projection"]["trials"] == 8400 and tiny["projection"]["speedup_used"] == 2.0
+    json.dumps(tiny)  # JSON-safe
+    text = format_report(tiny)
+    assert "naive / optimised" in text and "bootstrap" in text
+
+
+def test_naive_settles_a_fixed_length_and_optimised_stops_at_rest(tiny):
+    cap = SimSettings().resettle_max_steps
+    naive, opt = tiny["envs"]["both"]["naive"], tiny["envs"]["both"]["optimised"]
+    assert naive["settle_steps"] == naive["picks"] * cap
+    assert 0 < opt["settle_steps"] < opt["picks"] * cap
+
+
+def test_cli_bench_json_passes_the_options(tiny, capsys, monkeypatch):
+    import sfo_repro.bench
+
+    seen = {}
+
+    def fake(settings, progress):
+        seen["settings"], seen["progress"] = settings, progress
+        return tiny
+
+    monkeypatch.setattr(sfo_repro.bench, "run_bench", fake)
+    code = main(["bench", "--json", "--no-progress", "--trials", "2", "--repeat", "5", "--envs", "type,egad",
+                 "--physical", "--policies", "markov", "--scaling-trials", "0", "--memory-trials", "2000",
+                 "--bootstrap-trials", "0", "--seed", "7"])
+    assert code == 0
+    assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(tiny))
+    assert seen["settings"] == BenchSettings(envs=("type", "egad", "physical"), policies=("markov",), trials=2,
+                                             repeat=5, scaling_trials=0, memory_trials=2000, bootstrap_trials=0,
+                                             seed=7)
+    assert seen["progress"] is False
+
+
+def test_cli_bench_rejects_unknown_environment(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--envs", "nope"])
+    assert exc.value.code == 2
+
+
+def test_speedups_off_give_the_same_attempt_log():
+    """Render cache, load-render reuse, scene reuse and the disc-mask cache
+    change nothing: with them off (settling to rest kept, the physics being
+    the same) the swap policy's rows are identical, wall time aside."""
+    config = RunConfig("both", seed=5)
+    env = config.spec
+    objects = load_object_set(env.object_set)
+    logs = []
+    for fast in (True, False):
+        with Simulator(cache_render=fast) as sim:
+            heap = make_heap(sim, config, 0, objects)
+            rows = []
+            for _ in range(2):  # the second load of the same heap reuses its first render when caching
+                policy = make_policy("swap")
+                policy.cache_masks = fast
+                r, end = run_trial(sim, env, heap, objects.objects, policy, seed=config.seed, trial=0,
+                                   perception=make_perception("oracle"), timing=config.timing, reuse_scene=fast)
+                rows.append(([{**asdict(a), "wall_s": 0.0} for a in r], end))
+            assert rows[0] == rows[1]
+            logs.append(rows[0])
+    assert logs[0] == logs[1]
+    assert len(logs[0][0]) >= 2
