@@ -56,7 +56,7 @@ class RunConfig:
 
     env : environment name.  seed : root seed (>= 0).
     radius, min_radius : circle/swap disc radius r and swap's floor r' (metres).
-    perception : ``"oracle"`` (the paper's simulation).
+    perception : ``"oracle"`` (the paper's simulation) or ``"estimated"`` (depth only).
     max_failures : rule (c).
     """
 
@@ -166,6 +166,7 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
     if perf is not None:
         perf["load"] = perf.get("load", 0.0) + time.perf_counter() - t_load
     policy.reset()
+    perception.reset()
     names = env.gripper_names
     plan_s, exec_s = timing.attempt(env)
     heap_id = f"{env.name}:{seed}:{trial}"
@@ -495,7 +496,13 @@ def _object_set_hash(name: str) -> str | None:
 def read_run(out_dir: Path | str, policies: Sequence[str] | None = None, n_trials: int | None = None):
     """The attempt log of a run directory as one DataFrame (rows sorted by
     policy, trial, attempt), optionally restricted to some policies and to
-    trials ``< n_trials``."""
+    trials ``< n_trials``.
+
+    A trial that ended before its first attempt (rule (b) at step one)
+    contributes no rows: the attempt log cannot represent it, so the metrics
+    do not count it; ``done/<policy>/trial-*.json`` records it with
+    ``n_attempts = 0``.
+    """
     import pandas as pd
 
     out = RunDir(Path(out_dir))
@@ -504,7 +511,9 @@ def read_run(out_dir: Path | str, policies: Sequence[str] | None = None, n_trial
         policy = path.parent.name
         trial = int(path.stem.split("-")[1])
         if (policies is None or policy in policies) and (n_trials is None or trial < n_trials):
-            frames.append(pd.read_parquet(path))
+            frame = pd.read_parquet(path)
+            if len(frame):  # a trial with no attempt (no grasp at its first step) has no rows
+                frames.append(frame)
     if not frames:
         return pd.DataFrame(columns=list(ATTEMPT_COLUMNS))
     df = pd.concat(frames, ignore_index=True)

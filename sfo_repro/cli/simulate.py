@@ -45,8 +45,9 @@ def register(sub) -> None:
                    help="circle/swap disc radius in metres on the heap (default 0.015, the paper's)")
     p.add_argument("--min-radius", type=positive_float, default=None, metavar="R'",
                    help="swap's smallest radius after halving (default radius/4)")
-    p.add_argument("--perception", default="oracle", choices=["oracle"],
-                   help="segmentation and tracking: oracle = simulator ground truth (the paper's setting)")
+    p.add_argument("--perception", default="oracle", choices=["oracle", "estimated"],
+                   help="segmentation and tracking: oracle = simulator ground truth (the paper's setting); "
+                        "estimated = Euclidean clustering of the depth image, tracking, learned embedding")
     p.add_argument("--out", required=True, metavar="DIR", help="run directory (created; reused if it exists)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

@@ -13,6 +13,9 @@ class OraclePerception:
 
     name = "oracle"
 
+    def reset(self) -> None:
+        """Start a new heap (nothing to forget: the oracle does not track)."""
+
     def view(self, obs: Observation, object_ids: tuple[int, ...], grippers: tuple[str, ...]) -> StepView:
         """object_ids : the set id of the object in each heap slot."""
         if obs.segmentation is None:
