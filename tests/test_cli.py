@@ -60,3 +60,19 @@ def test_top_level_help_lists_commands():
     assert res.returncode == 0
     for cmd in ("simulate", "metrics", "validate", "reproduce", "physical", "objects", "render"):
         assert cmd in res.stdout
+
+
+def test_simulate_exports_a_valid_csv_and_never_overwrites(tmp_path):
+    out, csv = tmp_path / "run", tmp_path / "log.csv"
+    res = run("simulate", "--env", "both", "--policy", "markov", "--trials", "1", "--out", str(out),
+              "--csv", str(csv), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    from sfo_repro.attempt_log import read_attempt_log
+    from sfo_repro.runner import read_run
+
+    log = read_attempt_log(csv)
+    assert len(log) == len(read_run(out)) > 0
+    before = csv.read_bytes()
+    again = run("simulate", "--env", "both", "--policy", "markov", "--trials", "1", "--out", str(out),
+                "--csv", str(csv), "--no-progress")
+    assert again.returncode == 2 and "exists" in again.stderr and csv.read_bytes() == before

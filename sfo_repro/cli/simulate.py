@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from sfo_repro.cli import nonnegative_int, positive_float, positive_int
+from sfo_repro.errors import UserInputError
 
 
 def _policy_list(text: str) -> list[str]:
@@ -49,6 +51,9 @@ def register(sub) -> None:
                    help="segmentation and tracking: oracle = simulator ground truth (the paper's setting); "
                         "estimated = Euclidean clustering of the depth image, tracking, learned embedding")
     p.add_argument("--out", required=True, metavar="DIR", help="run directory (created; reused if it exists)")
+    p.add_argument("--csv", default=None, metavar="FILE",
+                   help="also export the selected policies' attempt log (trials < N) to FILE as CSV "
+                        "(refuses to overwrite an existing file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -57,11 +62,15 @@ def run(args) -> int:
     from sfo_repro.metrics import compute_metrics
     from sfo_repro.runner import RunConfig, read_run, run_experiment
 
+    if args.csv is not None and os.path.exists(args.csv):
+        raise UserInputError(f"{args.csv} exists; choose another --csv file (nothing is overwritten)")
     config = RunConfig(env=args.env, seed=args.seed, radius=args.radius, min_radius=args.min_radius,
                        perception=args.perception)
     summary = run_experiment(config, args.policy, args.trials, args.out, workers=args.workers,
                              scheduler=args.scheduler, progress=not args.no_progress)
     df = read_run(summary.out_dir, args.policy, args.trials)
+    if args.csv is not None:
+        _export_csv(df, args.csv)
     if len(df):
         table = compute_metrics(df)
         cols = [c for c in ("env", "policy", "n_trials", "reliability", "sfr", "msl", "mpph", "posp") if c in table]
@@ -75,3 +84,19 @@ def run(args) -> int:
         print(f"{len(summary.errors)} trial(s) failed; their tracebacks are in {summary.out_dir}/done/", file=sys.stderr)
         return 1
     return 0
+
+
+def _export_csv(df, path: str) -> None:
+    """Write the attempt log as CSV atomically, never replacing a file."""
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        df.to_csv(tmp, index=False)
+        os.link(tmp, path)  # fails if `path` appeared meanwhile: never overwrite
+    except FileExistsError:
+        raise UserInputError(f"{path} exists; choose another --csv file (nothing is overwritten)") from None
+    except OSError as exc:
+        raise UserInputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    print(f"{path}: {len(df)} attempts", file=sys.stderr)
