@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from collections.abc import Callable
 
 from sfo_repro import __version__
 from sfo_repro.errors import LogFormatError, SfoReproError
@@ -87,6 +88,21 @@ def positive_float(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
     return value
+
+
+def name_list(kind: str, choices) -> Callable[[str], tuple[str, ...]]:
+    """argparse type: a comma-separated list of names, each one of ``choices``
+    (duplicates dropped, order kept)."""
+
+    def parse(text: str) -> tuple[str, ...]:
+        names = tuple(dict.fromkeys(x.strip() for x in text.split(",") if x.strip()))
+        bad = [x for x in names if x not in choices]
+        if not names or bad:
+            raise argparse.ArgumentTypeError(
+                f"unknown {kind} {', '.join(bad) or repr(text)} (choose from {', '.join(choices)}, comma-separated)")
+        return names
+
+    return parse
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,34 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 
-from sfo_repro.cli import nonnegative_int, positive_int
-
-
-def _env_list(text: str) -> tuple[str, ...]:
-    from sfo_repro.environments import ENVIRONMENTS
-
-    names = tuple(e.strip() for e in text.split(",") if e.strip())
-    bad = [e for e in names if e not in ENVIRONMENTS]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"unknown environment {', '.join(bad) or repr(text)} (choose from {', '.join(ENVIRONMENTS)}, comma-separated)")
-    return names
-
-
-def _policy_list(text: str) -> tuple[str, ...]:
-    from sfo_repro.policies import POLICIES
-
-    names = tuple(dict.fromkeys(x.strip() for x in text.split(",") if x.strip()))
-    bad = [x for x in names if x not in POLICIES]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"unknown policy {', '.join(bad) or repr(text)} (choose from {', '.join(POLICIES)}, comma-separated)")
-    return names
+from sfo_repro.cli import name_list, nonnegative_int, positive_int
 
 
 def register(sub) -> None:
+    from sfo_repro.environments import ENVIRONMENTS
+    from sfo_repro.policies import POLICIES
+
     p = sub.add_parser(
         "bench",
         help="benchmark the simulator: trials/s per environment, optimised vs naive, scaling, memory",
@@ -45,9 +25,9 @@ def register(sub) -> None:
     p.add_argument("--trials", type=positive_int, default=3, metavar="N",
                    help="heaps per environment, mode and repeat; each heap is run by the 4 policies (default 3)")
     p.add_argument("--repeat", type=positive_int, default=3, metavar="K", help="repetitions; medians are reported (default 3)")
-    p.add_argument("--envs", type=_env_list, default=("type", "placement", "both", "egad"), metavar="E[,E...]",
+    p.add_argument("--envs", type=name_list("environment", tuple(ENVIRONMENTS)), default=("type", "placement", "both", "egad"), metavar="E[,E...]",
                    help="environments to time (default: Table II's type,placement,both,egad)")
-    p.add_argument("--policies", type=_policy_list, default=("markov", "cluster", "circle", "swap"), metavar="P[,P...]",
+    p.add_argument("--policies", type=name_list("policy", tuple(POLICIES)), default=("markov", "cluster", "circle", "swap"), metavar="P[,P...]",
                    help="policies run on every heap (default: Table II's markov,cluster,circle,swap)")
     p.add_argument("--physical", action="store_true", help="also time the 'physical' environment")
     p.add_argument("--scaling-trials", type=nonnegative_int, default=6, metavar="N",

@@ -2,27 +2,16 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
-from sfo_repro.cli import nonnegative_int, positive_float, positive_int
+from sfo_repro.cli import name_list, nonnegative_int, positive_float, positive_int
 from sfo_repro.errors import UserInputError
-
-
-def _policy_list(text: str) -> list[str]:
-    from sfo_repro.policies import POLICIES
-
-    names = [p.strip() for p in text.split(",") if p.strip()]
-    bad = [p for p in names if p not in POLICIES]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"unknown policy {', '.join(bad) or repr(text)} (choose from {', '.join(POLICIES)}, comma-separated)")
-    return names
 
 
 def register(sub) -> None:
     from sfo_repro.environments import ENVIRONMENTS
+    from sfo_repro.policies import POLICIES
 
     p = sub.add_parser(
         "simulate",
@@ -35,7 +24,7 @@ def register(sub) -> None:
     )
     p.add_argument("--env", required=True, choices=sorted(ENVIRONMENTS), metavar="ENV",
                    help=f"environment: {', '.join(ENVIRONMENTS)}")
-    p.add_argument("--policy", required=True, type=_policy_list, metavar="P[,P...]",
+    p.add_argument("--policy", required=True, type=name_list("policy", tuple(POLICIES)), metavar="P[,P...]",
                    help="policies, comma-separated: markov, cluster, cache, circle, swap")
     p.add_argument("--trials", required=True, type=positive_int, metavar="N", help="heaps per policy")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="root seed (default 0)")
