@@ -1,31 +1,39 @@
-"""The one place pybullet is imported.
+"""The one place pybullet is imported, and where clients are opened.
 
-pybullet prints its build date on the C-level stdout when imported (into C's buffered stdout); that
-line would corrupt ``--json`` output and clutter notebooks, so the import
-runs with file descriptor 1 pointed at /dev/null.
+pybullet prints its build date into C's buffered stdout when a client
+connects; the line would surface at exit and corrupt ``--json`` output or
+clutter notebooks, so :func:`connect_direct` runs with file descriptor 1
+pointed at /dev/null and flushes C's buffer before restoring it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import sys
 
+import pybullet as p
 
-def _quiet_import():
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
     sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    libc.fflush(None)
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, 1)
-        import pybullet
-
-        ctypes.CDLL(None).fflush(None)  # the message sits in C's stdout buffer until flushed
+        yield
+        libc.fflush(None)  # the banner sits in C's stdout buffer until flushed
     finally:
         os.dup2(saved, 1)
         os.close(saved)
         os.close(devnull)
-    return pybullet
 
 
-p = _quiet_import()
+def connect_direct() -> int:
+    """A new DIRECT physics client, without pybullet's banner on stdout."""
+    with _c_stdout_silenced():
+        return p.connect(p.DIRECT)

@@ -48,7 +48,7 @@ import weakref
 from collections.abc import Sequence
 
 import numpy as np
-from sfo_repro.sim._bullet import p
+from sfo_repro.sim._bullet import connect_direct, p
 
 from sfo_repro.grippers import Gripper
 from sfo_repro.objects.model import ObjectModel
@@ -98,7 +98,7 @@ class Simulator:
         self.perf: dict[str, float] | None = None
         # (heap, version right after its load, observation): the first render of the heap loaded last
         self._load_render: tuple[object, int, Observation] | None = None
-        self._client = p.connect(p.DIRECT)
+        self._client = connect_direct()
         self._tmp = tempfile.mkdtemp(prefix="sfo_sim_")
         self._finalizer = weakref.finalize(self, _cleanup, self._client, self._tmp)
         # per model (by identity; entries go with the model): its OBJ file
