@@ -39,3 +39,26 @@ def cache_dir() -> Path:
     root = Path(os.environ.get("SFO_REPRO_CACHE", REPO_ROOT / ".cache"))
     root.mkdir(parents=True, exist_ok=True)
     return root
+
+
+def writable_dir(path: str | os.PathLike) -> Path:
+    """Create ``path`` (and its parents) if needed and check that a file can
+    be written in it; returns it as a :class:`Path`.
+
+    The check writes and removes a probe file, because ``os.access`` says yes
+    to root even on a read-only mount. Raises
+    :class:`~sfo_repro.errors.UserInputError` with a one-line reason.
+    """
+    from sfo_repro.errors import UserInputError
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserInputError(f"{out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test.{os.getpid()}.tmp"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UserInputError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    return out

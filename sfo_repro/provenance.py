@@ -21,7 +21,7 @@ from typing import Any
 
 from sfo_repro import SIM_VERSION, __version__
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import REPO_ROOT
+from sfo_repro.paths import REPO_ROOT, writable_dir
 
 _PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch")
 
@@ -171,12 +171,7 @@ def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Ar
     out_dir = Path(out)
     if not out_dir.is_absolute():
         out_dir = REPO_ROOT / out_dir
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserInputError(f"cannot create {out_dir}: {exc.strerror or exc}") from None
-    if not os.access(out_dir, os.W_OK):
-        raise UserInputError(f"cannot write to {out_dir}")
+    writable_dir(out_dir)
     return Artefacts(notebook, dict(params), out_dir)
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import REPO_ROOT, notebooks_dir
+from sfo_repro.paths import REPO_ROOT, notebooks_dir, writable_dir
 
 #: The Jupyter kernel ``make install`` registers.
 KERNEL_NAME = "sfo_repro"
@@ -105,10 +105,7 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
     from tqdm.auto import tqdm
 
     out = _resolve_out(out_dir)
-    try:
-        (out / "notebooks").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserInputError(f"cannot create {out}: {exc.strerror or exc}") from None
+    writable_dir(out / "notebooks")
     specs = select(only)
     manifest_path = out / "MANIFEST.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {"artefacts": []}

@@ -39,6 +39,7 @@ import numpy as np
 from sfo_repro import SIM_VERSION
 from sfo_repro.environments import EnvSpec, get_env
 from sfo_repro.errors import UserInputError
+from sfo_repro.paths import writable_dir
 from sfo_repro.perception import make_perception
 from sfo_repro.policies import POLICIES, make_policy
 from sfo_repro.policies.base import Policy
@@ -447,14 +448,7 @@ def run_experiment(config: RunConfig, policies: Sequence[str], n_trials: int, ou
         raise UserInputError(f"--trials must be >= 1, got {n_trials}")
     if workers < 1:
         raise UserInputError(f"--workers must be >= 1, got {workers}")
-    out = RunDir(Path(out_dir))
-    try:
-        out.root.mkdir(parents=True, exist_ok=True)
-        probe = out.root / f".write-test.{os.getpid()}.tmp"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise UserInputError(f"cannot write to {out.root}: {exc.strerror or exc}") from None
+    out = RunDir(writable_dir(out_dir))
     object_set_hash = _object_set_hash(config.spec.object_set)
     out.check_config(config, object_set_hash)
 

@@ -76,3 +76,16 @@ def test_simulate_exports_a_valid_csv_and_never_overwrites(tmp_path):
     again = run("simulate", "--env", "both", "--policy", "markov", "--trials", "1", "--out", str(out),
                 "--csv", str(csv), "--no-progress")
     assert again.returncode == 2 and "exists" in again.stderr and csv.read_bytes() == before
+
+
+def test_writable_dir_creates_and_refuses_files(tmp_path):
+    from sfo_repro.errors import UserInputError
+    from sfo_repro.paths import writable_dir
+
+    assert writable_dir(tmp_path / "a" / "b").is_dir()
+    assert list((tmp_path / "a" / "b").iterdir()) == []  # the probe is gone
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(UserInputError, match="not a folder"):
+        writable_dir(tmp_path / "f")
+    with pytest.raises(UserInputError, match="cannot write"):
+        writable_dir("/proc/no/such/dir")

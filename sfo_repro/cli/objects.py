@@ -66,21 +66,14 @@ def _info(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     import csv
-    import os
     from pathlib import Path
 
     from sfo_repro.errors import UserInputError
     from sfo_repro.objects.sets import load_object_set
+    from sfo_repro.paths import writable_dir
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserInputError(f"--out {out} exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserInputError(f"cannot create --out {out}: {exc.strerror}") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise UserInputError(f"--out {out} is not writable")
+    writable_dir(out)
     s = load_object_set(args.set_name)
     targets = [out / f"{o.name}.obj" for o in s.objects] + [out / "properties.csv"]
     clash = [t for t in targets if t.exists()]

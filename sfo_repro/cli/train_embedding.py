@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import replace
@@ -20,6 +19,7 @@ from pathlib import Path
 
 from sfo_repro.cli import positive_int, nonnegative_int
 from sfo_repro.errors import UserInputError
+from sfo_repro.paths import writable_dir
 
 
 def register(subparsers) -> None:
@@ -62,12 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserInputError(f"{existing[0]} exists (use --force to overwrite)")
     if args.objects < HEAP_SIZE:
         raise UserInputError(f"--objects must be >= {HEAP_SIZE} (one heap), got {args.objects}")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserInputError(f"cannot create {out}: {exc.strerror or exc}") from None
-    if not os.access(out, os.W_OK):
-        raise UserInputError(f"cannot write to {out}: permission denied")
+    writable_dir(out)
     config = replace(E.TrainConfig(), seed=args.seed, n_objects=args.objects, epochs=args.epochs,
                      views_per_object=args.views)
     t0 = time.perf_counter()
