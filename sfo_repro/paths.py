@@ -62,3 +62,15 @@ def writable_dir(path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise UserInputError(f"cannot write to {out}: {exc.strerror or exc}") from None
     return out
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically: a temporary file beside it, then
+    :func:`os.replace`, so a reader (or an interrupted run) never sees half a
+    file. Parent folders are created."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path

@@ -21,7 +21,7 @@ from typing import Any
 
 from sfo_repro import SIM_VERSION, __version__
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import REPO_ROOT, writable_dir
+from sfo_repro.paths import REPO_ROOT, atomic_write_text, writable_dir
 
 _PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch")
 
@@ -113,7 +113,7 @@ class Artefacts:
         }
 
     def _finish(self, stem: str, files: list[str], extra: dict | None) -> list[Path]:
-        _atomic_text(self.out_dir / f"{stem}.provenance.json", json.dumps(self._provenance(stem, files, extra), indent=1, default=str) + "\n")
+        atomic_write_text(self.out_dir / f"{stem}.provenance.json", json.dumps(self._provenance(stem, files, extra), indent=1, default=str) + "\n")
         self.written.extend(files)
         return [self.out_dir / f for f in files]
 
@@ -129,7 +129,7 @@ class Artefacts:
                 text = df.to_latex(index=False, float_format=lambda v: float_format % v, na_rep="--")
             else:
                 raise ValueError(fmt)
-            _atomic_text(self.out_dir / f"{stem}.{fmt}", text)
+            atomic_write_text(self.out_dir / f"{stem}.{fmt}", text)
             files.append(f"{stem}.{fmt}")
         return self._finish(stem, files, extra)
 
@@ -148,7 +148,7 @@ class Artefacts:
         return self._finish(stem, files, extra)
 
     def save_json(self, obj, stem: str, *, extra: dict | None = None) -> list[Path]:
-        _atomic_text(self.out_dir / f"{stem}.json", json.dumps(obj, indent=1, default=str) + "\n")
+        atomic_write_text(self.out_dir / f"{stem}.json", json.dumps(obj, indent=1, default=str) + "\n")
         return self._finish(stem, [f"{stem}.json"], extra)
 
 
@@ -173,13 +173,6 @@ def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Ar
         out_dir = REPO_ROOT / out_dir
     writable_dir(out_dir)
     return Artefacts(notebook, dict(params), out_dir)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _markdown(df, float_format: str) -> str:

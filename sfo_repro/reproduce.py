@@ -14,13 +14,12 @@ path in minutes.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import REPO_ROOT, notebooks_dir, writable_dir
+from sfo_repro.paths import REPO_ROOT, atomic_write_text, notebooks_dir, writable_dir
 
 #: The Jupyter kernel ``make install`` registers.
 KERNEL_NAME = "sfo_repro"
@@ -140,7 +139,5 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
         "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "seconds": timings, "artefacts": sorted(entries.values(), key=lambda a: a["path"]),
     }
-    tmp = manifest_path.with_name(f".MANIFEST.json.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
-    os.replace(tmp, manifest_path)
+    atomic_write_text(manifest_path, json.dumps(manifest, indent=1) + "\n")
     return manifest

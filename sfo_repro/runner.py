@@ -27,7 +27,6 @@ same command again reuses what is done.
 from __future__ import annotations
 
 import json
-import os
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -39,7 +38,7 @@ import numpy as np
 from sfo_repro import SIM_VERSION
 from sfo_repro.environments import EnvSpec, get_env
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import writable_dir
+from sfo_repro.paths import atomic_write_text, writable_dir
 from sfo_repro.perception import make_perception
 from sfo_repro.policies import POLICIES, make_policy
 from sfo_repro.policies.base import Policy
@@ -324,25 +323,17 @@ def run_task(task: TrialTask) -> TrialResult:
 # -------------------------------------------------------------- run side
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def _atomic_write_json(path: Path, obj) -> None:
-    _atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
     import pandas as pd
 
-    df = pd.DataFrame(rows, columns=list(ATTEMPT_COLUMNS))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    from sfo_repro.attempt_log import write_parquet
+
+    # our own rows: validated by the tests, not on every write (the hot path)
+    write_parquet(pd.DataFrame(rows, columns=list(ATTEMPT_COLUMNS)), path, overwrite=True, validate=False)
 
 
 @dataclass
