@@ -44,9 +44,17 @@ def perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.asarray(a, dtype=np.float64)
     near_x = np.abs(a[..., 0:1]) >= 0.9
     helper = np.where(near_x, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
-    u = np.cross(helper, a)
+    u = _cross(helper, a)
     u = u / np.linalg.norm(u, axis=-1, keepdims=True)
-    return u, np.cross(a, u)
+    return u, _cross(a, u)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) arrays, the same operations in the same order
+    (so the same bits) without its generic-axis overhead."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def ring_offsets(a: np.ndarray, cup: SuctionGripper) -> np.ndarray:
@@ -77,7 +85,8 @@ def suction_stretch(c: np.ndarray, ring: np.ndarray, a: np.ndarray, cup: Suction
     n = ring.shape[-2]
     r = 0.5 * cup.cup_diameter
     h = cup.cone_height_ratio * cup.cup_diameter
-    perim = np.linalg.norm(np.roll(ring, -1, axis=-2) - ring, axis=-1) / (2 * r * np.sin(np.pi / n))
+    nxt = np.concatenate([ring[..., 1:, :], ring[..., :1, :]], axis=-2)  # np.roll(ring, -1, axis=-2)
+    perim = np.linalg.norm(nxt - ring, axis=-1) / (2 * r * np.sin(np.pi / n))
     apex = c - a * h
     cone = np.linalg.norm(ring - apex[..., None, :], axis=-1) / np.hypot(r, h)
     return np.maximum(np.abs(perim - 1).max(axis=-1), np.abs(cone - 1).max(axis=-1))

@@ -452,3 +452,99 @@ def test_robust_jaw_quality_reranks_and_keeps_every_candidate(narrow_box):
     # same seed, same result
     again = plan_grasps(narrow_box, [JAW], rng())["jaw"]
     assert [g.position for g in again] == [g.position for g in robust]
+
+
+# --- pinned behaviour and the speed-ups' invariants ------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def box_and_cylinder():
+    """A 5 x 4 x 3 cm box turned 0.4 rad and a 2 cm radius, 5 cm cylinder."""
+    return render([box_on_floor((0.05, 0.04, 0.03), xy=(0.03, -0.02), yaw=0.4), Cylinder((-0.06, 0.04), 0.02, 0.05)])
+
+
+def test_candidates_are_pinned(box_and_cylinder):
+    # values of the planner before its vectorisation (commit 5eefcd8), unchanged by it;
+    # a change here is a change of behaviour
+    out = plan(prepare(box_and_cylinder), BOTH, rng(3))
+    assert [len(out["cup"]), len(out["jaw"])] == [8, 2]
+    cup = out["cup"]
+    assert [g.pixel for g in cup[:3]] == [(45, 58), (67, 90), (64, 91)]
+    assert [g.segment for g in cup[:3]] == [0, 1, 1]
+    assert [g.quality for g in cup[:3]] == pytest.approx([0.9817867374072041, 0.9635962809827824, 0.7952839272367594],
+                                                         rel=1e-12)
+    assert cup[0].position == pytest.approx((-0.05803839078404336, 0.03914217052877343, 0.050000011920928955), rel=1e-12)
+    jaw = out["jaw"]
+    assert [g.pixel for g in jaw] == [(45, 58), (66, 92)]
+    assert [g.quality for g in jaw] == pytest.approx([0.7086077743761992, 0.11375316520004637], rel=1e-12)
+    assert jaw[0].position == pytest.approx((-0.05866771022264373, 0.03882056055748855, 0.025000005960464478), rel=1e-12)
+    assert jaw[1].axis == pytest.approx((0.41996312117160994, -0.9075411708874698, 0.0), rel=1e-12)
+    assert [g.width for g in jaw] == pytest.approx([0.042, 0.042], rel=1e-12)
+
+
+def test_suction_evaluation_is_per_pixel(heap):
+    # the planner evaluates each pixel once per scene and reuses the row: that is exact
+    # only if a pixel's row does not depend on the batch it is evaluated in
+    scene = prepare(heap)
+    stats = segment_stats(scene, None)
+    pixels = np.argwhere(scene.object)[::7]
+    full = evaluate_suction(scene, stats, CUP, pixels)
+    part = evaluate_suction(scene, stats, CUP, pixels[::-3])
+    for name in ("quality", "pixel", "position", "approach", "rms", "angle", "stretch"):
+        assert np.array_equal(getattr(full, name)[::-3], getattr(part, name), equal_nan=True), name
+    assert (full.quality > 0).sum() > 10
+    # the padded-map indexing (every pixel on the image) and the clamped one (used when a
+    # pixel is not) agree, at the image border too
+    H, W = scene.shape
+    edge = np.array([[0, 0], [H - 1, W - 1], [0, W // 2], [H // 2, 0], [H - 1, 3], [2, W - 1]])
+    pixels = np.concatenate([pixels, edge])
+    padded = evaluate_suction(scene, stats, CUP, pixels)
+    clamped = evaluate_suction(scene, stats, CUP, np.concatenate([pixels, [[-1, 5]]]))  # -1 wraps, as before
+    for name in ("quality", "pixel", "position", "approach", "rms", "angle", "stretch"):
+        assert np.array_equal(getattr(padded, name), getattr(clamped, name)[:-1], equal_nan=True), name
+
+
+def test_replanning_a_scene_equals_planning_a_fresh_one(heap):
+    # re-plans reuse the scene's caches (segment statistics, suction evaluations)
+    scene = prepare(heap)
+    mask = np.zeros(scene.shape, bool)
+    mask[40:80, 50:110] = True
+    segments = np.where(heap.segmentation >= 0, heap.segmentation, -1)
+    first = plan(scene, BOTH, rng(1), masks={"cup": mask})
+    for seed, masks, seg in ((2, None, None), (1, {"cup": mask}, None), (3, {"jaw": mask}, segments), (2, None, None)):
+        assert plan(scene, BOTH, rng(seed), masks=masks, segments=seg) == plan(
+            prepare(heap), BOTH, rng(seed), masks=masks, segments=seg)
+    assert plan(scene, BOTH, rng(1), masks={"cup": mask}) == first
+
+
+def test_line_reader_equals_the_plain_lookup_on_and_far_off_the_image(heap):
+    from sfo_repro.planner.jaw import _LineReader, _lookup
+
+    scene = prepare(heap)
+    g = rng(11)
+    for spread in (1.0, 10.0):  # within the reader's border (no clamping), and far beyond it
+        rows = g.uniform(-50, 170, (7, 9)) * spread
+        cols = g.uniform(-50, 210, (7, 9)) * spread
+        if spread > 1:
+            rows[0, :3] = [np.nan, np.inf, -1e300]
+        d_r, d_c = g.normal(0, 2, (7, 1)), g.normal(0, 2, (7, 1))
+        with np.errstate(invalid="ignore"):
+            reader = _LineReader(scene, rows, cols)
+            for outside in (np.inf, -np.inf):
+                assert np.array_equal(reader.read("blocking_height", outside),
+                                      _lookup(scene.blocking_height, rows, cols, outside))
+                assert np.array_equal(reader.read("blocking_height", outside, d_r, d_c),
+                                      _lookup(scene.blocking_height, rows + d_r, cols + d_c, outside))
+    empty = _LineReader(scene, np.zeros((0, 5)), np.zeros((0, 5)))
+    assert empty.read("blocking_height", np.inf).shape == (0, 5)
+
+
+def test_cups_that_differ_only_by_name_share_evaluations_exactly(heap):
+    # the two-suction environments' suction_a and suction_b share the scene's memo; planning
+    # them together equals planning each on a fresh scene from the same generator stream
+    a, b = SuctionGripper("suction_a"), SuctionGripper("suction_b")
+    together = plan(prepare(heap), (a, b), rng(5))
+    g = rng(5)
+    apart = {**plan(prepare(heap), (a,), g), **plan(prepare(heap), (b,), g)}
+    assert together == apart
+    assert together["suction_a"] and together["suction_b"]

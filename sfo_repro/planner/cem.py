@@ -112,7 +112,7 @@ def fit_mixture(x: np.ndarray, n_components: int, covariance_floor: np.ndarray, 
         means = (resp.T @ x) / nk[:, None]
         diff = xk - means[:, None, :]
         covs = np.einsum("nk,kni,knj->kij", resp, diff, diff) / nk[:, None, None] + floor[None]
-        ll = float(np.mean(top[:, 0] + np.log(total[:, 0])))
+        ll = float((top[:, 0] + np.log(total[:, 0])).sum() / n)  # np.mean's arithmetic, without its wrapper
         if abs(ll - previous) < settings.em_tolerance:
             break
         previous = ll

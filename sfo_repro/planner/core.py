@@ -8,9 +8,11 @@ observation and :func:`plan` per mask set (the policies re-plan with new
 masks on an unchanged heap; world points, heights, object pixels, depth
 edges and height gradients are computed once in :func:`prepare`; a
 :func:`plan` call on a prepared scene of a 12-object heap, 120 x 160 pixels,
-one suction cup and one jaw, took about 22 ms on the project machine with
-the observed-ring seal check and the palm re-squeeze, :func:`prepare` about
-2 ms).
+one suction cup and one jaw, takes about 18 ms of CPU on the project machine
+(24 ms before the vectorisation pass, with bit-identical candidates),
+:func:`prepare` about 2 ms). The scene caches what re-plans of the same heap
+share: segment statistics and every suction evaluation (a pixel's evaluation
+does not depend on the masks, which only decide where a grasp may be).
 
 Object pixels: a pixel with a valid depth whose world point lies inside the
 bin footprint and more than ``object_threshold`` (5 mm) above the floor.
@@ -42,6 +44,7 @@ segmask does).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -105,6 +108,12 @@ class PlannerScene:
         ``jaw.edge_step`` lower (depth edges).
     min_depth : metres, smallest depth over object pixels (the camera height
         when there are none).
+
+    The scene also keeps a private ``_cache`` of what later calls derive from
+    it (padded and flattened maps, segment statistics, suction evaluations
+    per cup): a scene stands for one heap state and is never modified, so
+    everything cached is a pure function of it (``dataclasses.replace``
+    starts a fresh cache).
     """
 
     intrinsics: CameraIntrinsics
@@ -120,6 +129,29 @@ class PlannerScene:
     grad_col: np.ndarray
     edge: np.ndarray
     min_depth: float
+    _cache: dict = field(default_factory=dict, init=False, repr=False)
+
+    def padded(self, name: str, fill: float, border: int = 1) -> np.ndarray:
+        """(H + 2 b, W + 2 b) copy of the map ``name`` (an attribute) with a
+        border of ``b = border`` pixels of ``fill``, computed once per scene:
+        a lookup reads the border instead of masking off-image positions."""
+        key = ("padded", name, fill, border)
+        if key not in self._cache:
+            image = getattr(self, name)
+            b = int(border)
+            out = np.full((image.shape[0] + 2 * b, image.shape[1] + 2 * b), fill, dtype=image.dtype)
+            out[b:-b, b:-b] = image
+            self._cache[key] = out
+        return self._cache[key]
+
+    def flat(self, name: str, k: int | None = None) -> np.ndarray:
+        """The map ``name`` (its channel ``k`` for ``points``) as a contiguous
+        flat (H * W,) array, computed once per scene."""
+        key = ("flat", name, k)
+        if key not in self._cache:
+            image = getattr(self, name)
+            self._cache[key] = np.ascontiguousarray(image if k is None else image[..., k]).ravel()
+        return self._cache[key]
 
     @property
     def floor_z(self) -> float:
@@ -235,24 +267,41 @@ def segment_stats(scene: PlannerScene, segments: np.ndarray | None) -> SegmentSt
     return SegmentStats(labels=labels, ids=ids, centroid=np.stack([cx, cy], axis=1), size=size)
 
 
+def _scene_segment_stats(scene: PlannerScene, segments: np.ndarray | None) -> SegmentStats:
+    """:func:`segment_stats`, remembered on the scene for ``None`` and for the
+    last segment image it was asked about (a policy re-plans an unchanged heap
+    with the same segments)."""
+    seg = None if segments is None else np.asarray(segments)
+    key = ("segment_stats", seg is None)
+    last = scene._cache.get(key)
+    if last is not None:
+        seen, stats = last
+        if seg is None or (seen.shape == seg.shape and np.array_equal(seen, seg)):
+            return stats
+    stats = segment_stats(scene, seg)
+    scene._cache[key] = (None if seg is None else seg.copy(), stats)
+    return stats
+
+
 def _dedup(pixels: np.ndarray, order: np.ndarray, radius: float, limit: int) -> list[int]:
     """Greedy thinning: walk ``order`` and keep a candidate unless a kept one
-    lies within ``radius`` pixels; stop at ``limit``."""
+    lies within ``radius`` pixels; stop at ``limit``. ``pixels`` : (N, 2) int."""
     if order.size == 0:
         return []
     # the refinement rounds revisit pixels often: drop exact repeats first (first = best)
     key = pixels[order, 0] * 100_003 + pixels[order, 1]
     _, first = np.unique(key, return_index=True)
     order = order[np.sort(first)]
+    # integer pixels: Python integer arithmetic is exact, as the float arithmetic was
+    r2 = radius * radius
+    rows, cols = pixels[order, 0].tolist(), pixels[order, 1].tolist()
     kept: list[int] = []
-    kept_px = np.empty((limit, 2))
-    for i in order:
-        if kept:
-            d = kept_px[: len(kept)] - pixels[i]
-            if np.min(d[:, 0] ** 2 + d[:, 1] ** 2) <= radius * radius:
-                continue
-        kept_px[len(kept)] = pixels[i]
-        kept.append(int(i))
+    kept_px: list[tuple] = []
+    for i, r, c in zip(order.tolist(), rows, cols):
+        if any((r - kr) ** 2 + (c - kc) ** 2 <= r2 for kr, kc in kept_px):
+            continue
+        kept_px.append((r, c))
+        kept.append(i)
         if len(kept) >= limit:
             break
     return kept
@@ -261,6 +310,22 @@ def _dedup(pixels: np.ndarray, order: np.ndarray, radius: float, limit: int) -> 
 def _segment_of(stats: SegmentStats, pixel) -> int | None:
     sid = int(stats.ids[pixel[0], pixel[1]])
     return sid if sid >= 0 else None
+
+
+def _suction_memo(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGripper):
+    """The scene's memo of suction evaluations for ``stats`` and ``gripper``:
+    ``(slot, store)``, ``slot`` (H * W,) int row of each pixel in ``store``
+    (-1 = not evaluated), ``store`` the evaluated rows' quality, position and
+    approach. An evaluation does not read the gripper's name, so cups that
+    differ only by name (``suction_a`` and ``suction_b``) share one memo."""
+    memo = scene._cache.setdefault("suction", {})
+    cup = dataclasses.replace(gripper, name="")
+    entry = memo.get(cup)
+    if entry is None or entry[0] is not stats:
+        H, W = scene.shape
+        store = {"quality": np.zeros(0), "position": np.zeros((0, 3)), "approach": np.zeros((0, 3))}
+        entry = memo[cup] = (stats, np.full(H * W, -1, np.int64), store)
+    return entry[1], entry[2]
 
 
 def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[Grasp]:
@@ -273,22 +338,33 @@ def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[G
     pick = pool[rng.choice(pool.size, size=n0, replace=pool.size < n0)]
     seeds = np.stack(np.divmod(pick, W), axis=1).astype(np.float64)
     evals = []
+    # the rounds, and re-plans of the same heap, revisit pixels: each pixel is evaluated
+    # once per scene, segment image and cup (an evaluation depends on its pixel alone, so
+    # its row is the same in any batch; masks only decide which pixels may score)
+    slot, store = _suction_memo(scene, stats, gripper)
 
     def score(x: np.ndarray) -> np.ndarray:
         px = np.rint(x).astype(np.int64)
         inside = (px[:, 0] >= 0) & (px[:, 0] < H) & (px[:, 1] >= 0) & (px[:, 1] < W)
         px = np.clip(px, 0, [H - 1, W - 1])
         ok = inside & allowed[px[:, 0], px[:, 1]]
-        ev = evaluate_suction(scene, stats, gripper, px, s.suction)
-        q = np.where(ok, ev.quality, 0.0)
-        evals.append((q, ev))
+        key = px[:, 0] * W + px[:, 1]
+        new = np.unique(key[slot[key] < 0])
+        if new.size:
+            ev = evaluate_suction(scene, stats, gripper, np.stack(np.divmod(new, W), axis=1), s.suction)
+            slot[new] = len(store["quality"]) + np.arange(new.size)
+            for name in store:
+                store[name] = np.concatenate([store[name], getattr(ev, name)])
+        at = slot[key]
+        q = np.where(ok, store["quality"][at], 0.0)
+        evals.append((q, px, store["position"][at], store["approach"][at]))
         return q
 
     cross_entropy(seeds, score, np.array([1.0, 1.0]), rng, s.cem)
     q = np.concatenate([e[0] for e in evals])
-    pix = np.concatenate([e[1].pixel for e in evals])
-    pos = np.concatenate([e[1].position for e in evals])
-    app = np.concatenate([e[1].approach for e in evals])
+    pix = np.concatenate([e[1] for e in evals])
+    pos = np.concatenate([e[2] for e in evals])
+    app = np.concatenate([e[3] for e in evals])
     valid = np.flatnonzero(q > 0)
     order = valid[np.argsort(-q[valid], kind="stable")]
     out = []
@@ -388,7 +464,7 @@ def plan(scene: PlannerScene, grippers: Sequence[Gripper], rng: np.random.Genera
     unknown = set(masks) - set(names)
     if unknown:
         raise ValueError(f"masks for unknown grippers {sorted(unknown)} (grippers: {names})")
-    stats = segment_stats(scene, segments)
+    stats = _scene_segment_stats(scene, segments)
     out: dict[str, list[Grasp]] = {}
     for g in grippers:
         allowed = scene.object

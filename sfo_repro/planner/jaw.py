@@ -209,6 +209,74 @@ def _lookup(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, outside) -> n
     return _At(image.shape[:2], rows, cols).read(image, outside)
 
 
+def _scene_lookup(scene: PlannerScene, name: str, rows: np.ndarray, cols: np.ndarray, outside: float) -> np.ndarray:
+    """:func:`_lookup` of the scene's map ``name`` (the same values): the
+    nearest pixel's indices are clamped to the border of the scene's padded
+    copy of the map (:meth:`PlannerScene.padded`), which holds ``outside``."""
+    H, W = scene.shape
+    image = scene.padded(name, outside)
+    r = np.rint(rows).astype(np.intp)
+    c = np.rint(cols).astype(np.intp)
+    np.minimum(np.maximum(r, -1, out=r), H, out=r)  # np.clip, without its overhead
+    np.minimum(np.maximum(c, -1, out=c), W, out=c)
+    r *= W + 2
+    r += c
+    r += W + 3
+    return image.ravel()[r]
+
+
+class _LineReader:
+    """:func:`_scene_lookup` along (n, M) sample lines ``rows + d_rows``,
+    ``cols + d_cols`` (the same values), reusing its index buffers for the
+    several lines read around one set of closing lines."""
+
+    def __init__(self, scene: PlannerScene, rows: np.ndarray, cols: np.ndarray):
+        self.scene, self.rows, self.cols = scene, rows, cols
+        self.fr, self.fc = np.empty_like(rows), np.empty_like(cols)
+        self.ir, self.ic = np.empty(rows.shape, np.intp), np.empty(cols.shape, np.intp)
+
+    def read(self, name: str, outside: float, d_rows=None, d_cols=None) -> np.ndarray:
+        H, W = self.scene.shape
+        fr, fc, ir, ic = self.fr, self.fc, self.ir, self.ic
+        if d_rows is None:
+            np.rint(self.rows, out=fr)
+            np.rint(self.cols, out=fc)
+        else:
+            np.rint(np.add(self.rows, d_rows, out=fr), out=fr)
+            np.rint(np.add(self.cols, d_cols, out=fc), out=fc)
+        np.copyto(ir, fr, casting="unsafe")  # fr.astype(np.intp)
+        np.copyto(ic, fc, casting="unsafe")
+        B = _LINE_BORDER
+        if fr.size and fr.min() >= -B and fr.max() <= H - 1 + B and fc.min() >= -B and fc.max() <= W - 1 + B:
+            # every sample lands on the map or its wide border: no clamping (False for NaN)
+            ir *= W + 2 * B
+            ir += ic
+            ir += B * (W + 2 * B) + B
+            return np.take(self.scene.padded(name, outside, B).ravel(), ir)
+        np.minimum(np.maximum(ir, -1, out=ir), H, out=ir)
+        np.minimum(np.maximum(ic, -1, out=ic), W, out=ic)
+        ir *= W + 2
+        ir += ic
+        ir += W + 3
+        return np.take(self.scene.padded(name, outside).ravel(), ir)
+
+
+#: pixels of ``outside`` around the maps that :class:`_LineReader` reads without clamping
+_LINE_BORDER = 64
+
+
+def _first_below(h: np.ndarray, z: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For (n, M) heights along lines centred at sample ``half``: whether
+    each side (``+``: samples ``half, half + 1, ...``; ``-``: ``half, half - 1,
+    ...``) has a sample at or below ``z`` (n,), and the first such sample's
+    index from the centre (0 when there is none)."""
+    below = h <= z[:, None]
+    rows = np.arange(len(h))
+    plus, minus = below[:, half:], below[:, half::-1]
+    first_p, first_m = np.argmax(plus, axis=1), np.argmax(minus, axis=1)
+    return plus[rows, first_p], first_p, minus[rows, first_m], first_m
+
+
 def search_length_px(scene: PlannerScene, gripper: ParallelJaw, settings: JawSettings) -> float:
     """Half-length of the closing line, pixels: a full opening plus a finger
     on either side of the centre, at the smallest object depth."""
@@ -269,46 +337,57 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     s = np.arange(-half, half + 1) * settings.line_step  # (M,)
     rows = centres[:, 0:1] + s[None, :] * u[:, 0:1]
     cols = centres[:, 1:2] + s[None, :] * u[:, 1:2]
-    h_line = _lookup(scene.blocking_height, rows, cols, np.inf)
+    lines = _LineReader(scene, rows, cols)
+    h_line = lines.read("blocking_height", np.inf)
 
     def squeeze(z_g: np.ndarray):
         """Contacts at grasp height z_g: first samples at or below it on each side."""
-        below = h_line <= z_g[:, None]
-        has_p, has_m = below[:, half:].any(axis=1), below[:, half::-1].any(axis=1)
-        first_p, first_m = np.argmax(below[:, half:], axis=1), np.argmax(below[:, half::-1], axis=1)
+        has_p, first_p, has_m, first_m = _first_below(h_line, z_g, half)
         return has_p & has_m, first_p, first_m
 
-    def palm_height(first_p: np.ndarray, first_m: np.ndarray, z_g: np.ndarray) -> np.ndarray:
+    # the palm strip's heights, full finger width (three lines across it; the middle one
+    # is the closing line itself): independent of the grasp height, so read once
+    ppm_c = f_mean / centre_depth  # pixels per metre at the centre's depth
+    h_strip = h_line
+    for w in (-0.5, 0.5):
+        off = (w * gripper.finger_width * ppm_c)[:, None]
+        h_w = lines.read("blocking_height", np.inf, off * u_perp[:, 0:1], off * u_perp[:, 1:2])
+        h_strip = np.maximum(h_strip, h_w, out=None if h_strip is h_line else h_strip)
+    k_line = np.arange(len(s))[None, :]
+    palm_buffers = (np.empty(h_strip.shape, bool), np.empty(h_strip.shape, bool), np.empty_like(h_strip))
+    gap = (settings.width_margin + gripper.pre_open_gap) * ppm_c / settings.line_step  # samples
+
+    def palm_height(first_p: np.ndarray, first_m: np.ndarray) -> np.ndarray:
         """Highest observed point under the palm: the strip between the open
         fingers' inner faces (contacts plus the pre-open gap), full finger width."""
-        ppm = f_mean / centre_depth  # pixels per metre at the centre's depth
-        gap = (settings.width_margin + gripper.pre_open_gap) * ppm / settings.line_step  # samples
         lo = half - (first_m - 0.5 + gap)
         hi = half + (first_p - 0.5 + gap)
-        k = np.arange(len(s))[None, :]
-        inside = (k >= np.floor(lo)[:, None]) & (k <= np.ceil(hi)[:, None])
-        h_max = np.full(n, -np.inf)
-        for w in np.linspace(-0.5, 0.5, 3):
-            off = (w * gripper.finger_width * ppm)[:, None]
-            h = _lookup(scene.blocking_height, rows + off * u_perp[:, 0:1], cols + off * u_perp[:, 1:2], np.inf)
-            h_max = np.maximum(h_max, np.where(inside, h, -np.inf).max(axis=1))
-        return h_max
+        # np.where(inside, h_strip, -inf).max(axis=1), in reused buffers
+        inside, upper, h = palm_buffers
+        np.greater_equal(k_line, np.floor(lo)[:, None], out=inside)
+        inside &= np.less_equal(k_line, np.ceil(hi)[:, None], out=upper)
+        h.fill(-np.inf)
+        np.copyto(h, h_strip, where=inside)
+        return h.max(axis=1)
 
     # the palm sits finger_depth above the fingertips: raise the grasp until it clears
     # the highest point between the fingers, then squeeze again at the new height
     found, first_p, first_m = squeeze(z_rule)
-    z_g = np.maximum(z_rule, palm_height(first_p, first_m, z_rule) - reach)
+    z_g = np.maximum(z_rule, palm_height(first_p, first_m) - reach)
     ok = centre_ok & (z_g < z_top)
     found, first_p, first_m = squeeze(z_g)
     ok &= found & (first_p > 0) & (first_m > 0)
-    palm = palm_height(first_p, first_m, z_g)
+    palm = palm_height(first_p, first_m)
     ok &= palm <= z_g + reach + 1e-9
     s_p = (first_p - 0.5) * settings.line_step  # pixels from the centre, > 0
     s_m = (first_m - 0.5) * settings.line_step
 
     # contact points: the boundary pixel coordinates, deprojected at the depth of the
     # last sample above z_g (the top edge seen by the camera)
-    def contact_point(sign: float, dist: np.ndarray, first: np.ndarray):
+    # (both sides in one pass: each row is computed on its own, so stacking the two sides
+    # gives the same numbers with half the calls)
+    def contact_point(sign: np.ndarray, dist: np.ndarray, first: np.ndarray):
+        centres, u = centres2, u2
         last = np.maximum(first - 1, 0) * settings.line_step * sign
         nxt = first * settings.line_step * sign
         r_last, c_last = centres[:, 0] + last * u[:, 0], centres[:, 1] + last * u[:, 1]
@@ -332,9 +411,9 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         r_in = centres[:, 0] + (first - 1 - step) * settings.line_step * sign * u[:, 0]
         c_in = centres[:, 1] + (first - 1 - step) * settings.line_step * sign * u[:, 1]
         at_in = _At(scene.shape, r_in, c_in)
-        p_last = np.stack([at_last.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
-        p_in = np.stack([at_in.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
-        p_next = np.stack([at_next.read(scene.points[..., k], np.nan) for k in range(3)], axis=1)
+        p_last = np.stack([at_last.read(scene.flat("points", k), np.nan) for k in range(3)], axis=1)
+        p_in = np.stack([at_in.read(scene.flat("points", k), np.nan) for k in range(3)], axis=1)
+        p_next = np.stack([at_next.read(scene.flat("points", k), np.nan) for k in range(3)], axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             rise_in = np.nan_to_num(np.maximum(p_in[:, 2] - p_last[:, 2], 0.0))
             drop = p_last[:, 2] - p_next[:, 2]
@@ -344,8 +423,10 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         tilt = np.arctan2(1.0, slope)  # outward normal above the horizontal, radians
         return world, -uphill, tilt, has_normal, depth
 
-    p_plus, n_plus, t_plus, hn_p, depth_p = contact_point(1.0, s_p, first_p)
-    p_minus, n_minus, t_minus, hn_m, depth_m = contact_point(-1.0, s_m, first_m)
+    centres2, u2 = np.concatenate([centres, centres]), np.concatenate([u, u])
+    sides = contact_point(np.repeat([1.0, -1.0], n), np.concatenate([s_p, s_m]), np.concatenate([first_p, first_m]))
+    (p_plus, n_plus, t_plus, hn_p, depth_p), (p_minus, n_minus, t_minus, hn_m, depth_m) = (
+        tuple(v[:n] for v in sides), tuple(v[n:] for v in sides))
 
     # horizontal normals from the outline: the contacts on two lines offset by
     # +-contour_offset pixels across the closing line give the local tangent (a
@@ -355,10 +436,9 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     d = settings.contour_offset
     side_first = {}
     for off in (d, -d):
-        h_off = _lookup(scene.blocking_height, rows + off * u_perp[:, 0:1], cols + off * u_perp[:, 1:2], np.inf)
-        below = h_off <= z_g[:, None]
-        side_first[off] = ((below[:, half:].any(axis=1), np.argmax(below[:, half:], axis=1)),
-                           (below[:, half::-1].any(axis=1), np.argmax(below[:, half::-1], axis=1)))
+        h_off = lines.read("blocking_height", np.inf, off * u_perp[:, 0:1], off * u_perp[:, 1:2])
+        has_p, first_p, has_m, first_m = _first_below(h_off, z_g, half)
+        side_first[off] = ((has_p, first_p), (has_m, first_m))
     for k, (sign, normal) in enumerate(((1.0, n_plus), (-1.0, n_minus))):
         (has_a, f_a), (has_b, f_b) = side_first[d][k], side_first[-d][k]
         s_a, s_b = (f_a - 0.5) * settings.line_step, (f_b - 0.5) * settings.line_step
@@ -383,25 +463,27 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     cone = np.arctan(min(gripper.friction, settings.assumed_object_friction))
     cos_p = np.cos(t_plus) * np.sum(n_plus * u_world, axis=1)
     cos_m = np.cos(t_minus) * np.sum(n_minus * -u_world, axis=1)
-    a_p = np.arccos(np.clip(np.nan_to_num(cos_p, nan=-1.0), -1.0, 1.0))
-    a_m = np.arccos(np.clip(np.nan_to_num(cos_m, nan=-1.0), -1.0, 1.0))
+    a_p = np.arccos(np.clip(np.where(np.isnan(cos_p), -1.0, cos_p), -1.0, 1.0))  # NaN -> -1 (np.nan_to_num's
+    a_m = np.arccos(np.clip(np.where(np.isnan(cos_m), -1.0, cos_m), -1.0, 1.0))  # result after the clip)
     worst = np.maximum(a_p, a_m)
     ok &= worst <= cone
 
     # finger strips: from half a step past each contact out to gap + thickness, full finger width
     along = np.linspace(0.0, 1.0, 4)[None, :]
     across = np.linspace(-0.5, 0.5, 3)[None, :]
-    h_max = np.full(n, -np.inf)
-    for sign, dist, depth in ((1.0, s_p, depth_p), (-1.0, s_m, depth_m)):
-        ppm = f_mean / np.where(np.isfinite(depth), depth, scene.min_depth)  # pixels per metre
-        start = dist + 0.5 * settings.line_step
-        reach_px = dist + (settings.width_margin + gripper.pre_open_gap + gripper.finger_thickness) * ppm
-        a = (start[:, None] + (reach_px - start)[:, None] * along)[:, :, None]  # (n, 4, 1)
-        b = (gripper.finger_width * ppm)[:, None, None] * across[:, None, :]  # (n, 1, 3)
-        fr = centres[:, 0, None, None] + sign * a * u[:, 0, None, None] + b * u_perp[:, 0, None, None]
-        fc = centres[:, 1, None, None] + sign * a * u[:, 1, None, None] + b * u_perp[:, 1, None, None]
-        h = _lookup(scene.blocking_height, fr, fc, np.inf)
-        h_max = np.maximum(h_max, h.reshape(n, -1).max(axis=1))
+    # (both fingers in one pass, rows [0, n) the + side, [n, 2 n) the - side)
+    sign = np.repeat([1.0, -1.0], n)[:, None, None]
+    dist, depth = np.concatenate([s_p, s_m]), np.concatenate([depth_p, depth_m])
+    c2, u_2, up2 = centres2, u2, np.concatenate([u_perp, u_perp])
+    ppm = f_mean / np.where(np.isfinite(depth), depth, scene.min_depth)  # pixels per metre
+    start = dist + 0.5 * settings.line_step
+    reach_px = dist + (settings.width_margin + gripper.pre_open_gap + gripper.finger_thickness) * ppm
+    a = (start[:, None] + (reach_px - start)[:, None] * along)[:, :, None]  # (2n, 4, 1)
+    b = (gripper.finger_width * ppm)[:, None, None] * across[:, None, :]  # (2n, 1, 3)
+    fr = c2[:, 0, None, None] + sign * a * u_2[:, 0, None, None] + b * up2[:, 0, None, None]
+    fc = c2[:, 1, None, None] + sign * a * u_2[:, 1, None, None] + b * up2[:, 1, None, None]
+    h = _scene_lookup(scene, "blocking_height", fr, fc, np.inf).reshape(2 * n, -1).max(axis=1)
+    h_max = np.maximum(np.maximum(np.full(n, -np.inf), h[:n]), h[n:])
     with np.errstate(invalid="ignore"):  # unknown depth under the palm made z_g infinite
         clearance = z_g - h_max
     ok &= clearance > 0
@@ -451,7 +533,7 @@ def antipodal_seeds(scene: PlannerScene, gripper: ParallelJaw, n: int, rng: np.r
     s = steps * settings.line_step
     rows = r0[:, None] + s[None, :] * u_r[:, None]
     cols = c0[:, None] + s[None, :] * u_c[:, None]
-    h = _lookup(scene.blocking_height, rows, cols, -np.inf)
+    h = _scene_lookup(scene, "blocking_height", rows, cols, -np.inf)
     drop = h < (scene.height[r0, c0] - settings.edge_step)[:, None]
     found = drop.any(axis=1) & good
     last = (np.argmax(drop, axis=1)) * settings.line_step  # distance to the last sample before the drop

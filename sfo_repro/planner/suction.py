@@ -100,6 +100,9 @@ class SuctionEval:
     stretch: np.ndarray
 
 
+_EYE_EVALS, _EYE_EVECS = np.linalg.eigh(np.eye(3))
+
+
 def disc_offsets(scene: PlannerScene, gripper: SuctionGripper) -> np.ndarray:
     """(m, 2) int pixel offsets that cover the cup's disc at the smallest
     object depth of the scene (the largest the disc can look)."""
@@ -111,6 +114,27 @@ def disc_offsets(scene: PlannerScene, gripper: SuctionGripper) -> np.ndarray:
     return np.stack([dr[keep], dc[keep]], axis=1)
 
 
+def _disc_maps(scene: PlannerScene, offsets: np.ndarray) -> tuple[dict, int, np.ndarray]:
+    """Flat copies of the scene's x, y, z points (NaN border), object mask
+    (False border) and an ``inside`` mask (True on the image), padded by the
+    disc's radius ``R`` (cached on the scene per radius); returns them, ``R``
+    and the disc's offsets as flat steps in them."""
+    R = int(np.abs(offsets).max()) if offsets.size else 0
+    H, W = scene.shape
+    key = ("disc_maps", R)
+    if key not in scene._cache:
+        def padded(image, fill):
+            out = np.full((H + 2 * R, W + 2 * R), fill, dtype=image.dtype)
+            out[R:R + H, R:R + W] = image
+            return out.ravel()
+
+        pad = {k: padded(scene.points[..., i], np.nan) for i, k in enumerate("xyz")}
+        pad["object"] = padded(scene.object, False)
+        pad["inside"] = padded(np.ones((H, W), bool), False)
+        scene._cache[key] = pad
+    return scene._cache[key], R, offsets[:, 0] * (W + 2 * R) + offsets[:, 1]
+
+
 def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGripper, pixels: np.ndarray,
                      settings: SuctionSettings = SuctionSettings()) -> SuctionEval:
     """Score suction contacts at integer pixels.
@@ -120,13 +144,27 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
     """
     pixels = np.asarray(pixels, np.int64).reshape(-1, 2)
     H, W = scene.object.shape
-    offsets = disc_offsets(scene, gripper)
-    rr = pixels[:, 0:1] + offsets[None, :, 0]
-    cc = pixels[:, 1:2] + offsets[None, :, 1]
-    inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
-    flat = np.clip(rr, 0, H - 1) * W + np.clip(cc, 0, W - 1)  # (n, m)
+    key = ("disc_offsets", gripper.cup_diameter)
+    if key not in scene._cache:
+        scene._cache[key] = disc_offsets(scene, gripper)
+    offsets = scene._cache[key]
+    on_image = pixels.size and pixels.min() >= 0 and pixels[:, 0].max() < H and pixels[:, 1].max() < W
+    if on_image:
+        # the disc's pixels index maps padded by the disc's radius (off the image they
+        # read NaN points, no object and ``inside`` False; every use is masked by it)
+        pad, R, off_flat = _disc_maps(scene, offsets)
+        flat = ((pixels[:, 0] + R) * (W + 2 * R) + pixels[:, 1] + R)[:, None] + off_flat[None, :]  # (n, m)
+        inside = pad["inside"][flat]
+        px, py, pz = (pad[k][flat] for k in "xyz")
+        blocked = ~pad["object"][flat]  # floor, background, no depth or off the image
+    else:
+        rr = pixels[:, 0:1] + offsets[None, :, 0]
+        cc = pixels[:, 1:2] + offsets[None, :, 1]
+        inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
+        flat = np.clip(rr, 0, H - 1) * W + np.clip(cc, 0, W - 1)  # (n, m)
+        px, py, pz = (scene.flat("points", k)[flat] for k in range(3))
+        blocked = ~scene.object.ravel()[flat]  # floor, background or no depth
     centre = scene.points[pixels[:, 0], pixels[:, 1]]  # (n, 3)
-    px, py, pz = (scene.points[..., k].ravel()[flat] for k in range(3))
     radius = 0.5 * gripper.cup_diameter
     dx, dy = px - centre[:, 0:1], py - centre[:, 1:2]
     with np.errstate(invalid="ignore"):
@@ -137,23 +175,28 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
     radius_px = radius * f / scene.depth[pixels[:, 0], pixels[:, 1]]
     near_px = (offsets[None, :, 0] ** 2 + offsets[None, :, 1] ** 2) <= (radius_px[:, None] ** 2)
     off_image = (~inside & near_px).any(axis=1)
-    blocked = ~scene.object.ravel()[flat]  # floor, background or no depth
     over_edge = (inside & (in_disc | near_px) & blocked).any(axis=1)
     count = in_disc.sum(axis=1)
     ok = ~(off_image | over_edge) & (count >= settings.min_disc_points)
 
-    safe = np.maximum(count, 1).astype(np.float64)
-    x = np.where(in_disc, dx, 0.0)
-    y = np.where(in_disc, dy, 0.0)
-    z = np.where(in_disc, pz - centre[:, 2:3], 0.0)
-    mx, my, mz = x.sum(1) / safe, y.sum(1) / safe, z.sum(1) / safe
-    cov = np.empty((len(pixels), 3, 3))
-    for i, (a, ma) in enumerate(((x, mx), (y, my), (z, mz))):
-        for j, (b, mb) in enumerate(((x, mx), (y, my), (z, mz))):
-            if j >= i:
-                cov[:, i, j] = cov[:, j, i] = (a * b).sum(1) / safe - ma * mb
-    cov[~ok] = np.eye(3)  # keep eigh finite on rejected rows
-    evals, evecs = np.linalg.eigh(cov)
+    # the plane fit, on the accepted rows only (every step is per row, so their numbers
+    # are those of a fit over all rows); rejected rows get the identity's decomposition
+    evals = np.repeat(_EYE_EVALS[None], len(pixels), axis=0)
+    evecs = np.repeat(_EYE_EVECS[None], len(pixels), axis=0)
+    fit = np.flatnonzero(ok)
+    if fit.size:
+        d_in, c_fit = in_disc[fit], centre[fit]
+        safe = np.maximum(count[fit], 1).astype(np.float64)
+        x = np.where(d_in, dx[fit], 0.0)
+        y = np.where(d_in, dy[fit], 0.0)
+        z = np.where(d_in, pz[fit] - c_fit[:, 2:3], 0.0)
+        mx, my, mz = x.sum(1) / safe, y.sum(1) / safe, z.sum(1) / safe
+        cov = np.empty((fit.size, 3, 3))
+        for i, (a, ma) in enumerate(((x, mx), (y, my), (z, mz))):
+            for j, (b, mb) in enumerate(((x, mx), (y, my), (z, mz))):
+                if j >= i:
+                    cov[:, i, j] = cov[:, j, i] = (a * b).sum(1) / safe - ma * mb
+        evals[fit], evecs[fit] = np.linalg.eigh(cov)
     normal = evecs[:, :, 0]
     normal = normal * np.where(normal[:, 2] < 0, -1.0, 1.0)[:, None]
     rms = np.where(ok, np.sqrt(np.clip(evals[:, 0], 0.0, None)), np.inf)
@@ -182,18 +225,30 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
                        stretch=stretch)
 
 
-def _bilinear(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+def _bilinear(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, quad: np.ndarray | None = None) -> np.ndarray:
     """Bilinear interpolation of an (H, W) image at float pixel coordinates
     (pixel centres at integers); NaN off the image or next to a NaN pixel."""
     H, W = image.shape
     r0, c0 = np.floor(rows), np.floor(cols)
     fr, fc = rows - r0, cols - c0
-    inside = (r0 >= 0) & (r0 + 1 <= H - 1) & (c0 >= 0) & (c0 + 1 <= W - 1)
-    i = np.clip(np.nan_to_num(r0), 0, H - 2).astype(np.intp)
-    j = np.clip(np.nan_to_num(c0), 0, W - 2).astype(np.intp)
-    v = ((1 - fr) * (1 - fc) * image[i, j] + (1 - fr) * fc * image[i, j + 1]
-         + fr * (1 - fc) * image[i + 1, j] + fr * fc * image[i + 1, j + 1])
+    # r0 is integer-valued: r0 + 1 <= H - 1 is r0 <= H - 2 (also for inf and NaN)
+    inside = (r0 >= 0) & (r0 <= H - 2) & (c0 >= 0) & (c0 <= W - 2)
+    # np.clip(np.nan_to_num(r0), 0, H - 2): fmax sends NaN to the lower bound, 0
+    i = np.fmin(np.fmax(r0, 0.0), H - 2).astype(np.intp)
+    j = np.fmin(np.fmax(c0, 0.0), W - 2).astype(np.intp)
+    # the four neighbours of every pixel, one row of ``quad`` each: one gather
+    q = (quad if quad is not None else _quad(image))[i * W + j]
+    gr, gc = 1 - fr, 1 - fc
+    v = gr * gc * q[..., 0] + gr * fc * q[..., 1] + fr * gc * q[..., 2] + fr * fc * q[..., 3]
     return np.where(inside, v, np.nan)
+
+
+def _quad(image: np.ndarray) -> np.ndarray:
+    """(H W, 4) the values at (i, j), (i, j + 1), (i + 1, j), (i + 1, j + 1) of
+    every pixel ``i W + j`` (the last row and column repeat their neighbours'
+    edge, never read by :func:`_bilinear`)."""
+    p = np.pad(image, ((0, 1), (0, 1)), mode="edge")
+    return np.stack([p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]], axis=-1).reshape(-1, 4)
 
 
 def project_along(scene: PlannerScene, points: np.ndarray, approach: np.ndarray,
@@ -220,14 +275,21 @@ def project_along(scene: PlannerScene, points: np.ndarray, approach: np.ndarray,
     rate = np.maximum(a_cam[:, 2:3], 0.2)
     x = np.asarray(points, np.float64).copy()
     depth_img = scene.depth
+    if "depth_quad" not in scene._cache:
+        scene._cache["depth_quad"] = _quad(depth_img)
+    quad = scene._cache["depth_quad"]
+
+    def to_camera(x):  # (x - t0) @ R as one (k N, 3) product: the same numbers, one BLAS call
+        return ((x - t0).reshape(-1, 3) @ R).reshape(x.shape)
+
     for _ in range(max(1, int(iterations))):
-        cam = (x - t0) @ R
+        cam = to_camera(x)
         z = cam[..., 2]
         cols = intr.fx * cam[..., 0] / z + intr.cx
         rows = intr.fy * cam[..., 1] / z + intr.cy
-        d = _bilinear(depth_img, rows, cols)
+        d = _bilinear(depth_img, rows, cols, quad)
         x = x + ((d - z) / rate)[..., None] * approach[:, None, :]
-    cam = (x - t0) @ R
+    cam = to_camera(x)
     with np.errstate(invalid="ignore"):
         cols = intr.fx * cam[..., 0] / cam[..., 2] + intr.cx
         rows = intr.fy * cam[..., 1] / cam[..., 2] + intr.cy
