@@ -11,7 +11,9 @@ the machine's drift between runs:
    same code with its speed-ups switched off by flags (one implementation):
    a fixed ``resettle_max_steps`` after every pick instead of stopping at
    rest (:attr:`Simulator.settle_to_rest`), a fresh render on every
-   observation (:attr:`Simulator.cache_render`), the planner's scene and the
+   observation (:attr:`Simulator.cache_render`), a rebuild on every load of
+   a heap even when the world is still as loaded (:attr:`Simulator.reuse_load`),
+   the planner's scene and the
    perception view rebuilt every attempt (``run_trial(reuse_scene=False)``)
    and no disc-mask cache (:attr:`CirclePolicy.cache_masks`). The time is
    split into heap generation, world loading, settling after picks,
@@ -24,7 +26,10 @@ the machine's drift between runs:
    optimised seconds per trial.
 2. **Scaling.** :func:`sfo_repro.runner.run_experiment` on
    ``scaling_trials`` heaps of ``scaling_env`` with 1 and with 2 worker
-   processes (start-up included), into temporary directories.
+   processes (start-up included), into temporary directories, with the CPU
+   seconds each run used (this process and its workers) and the load
+   average: on a shared machine ``cpus_used_2w`` below 2 says the 2-worker
+   run was not given two cores.
 3. **Memory.** Resident memory (``/proc/self/statm``) sampled while one
    simulator runs ``memory_trials`` trials (heap ``i // 4``, policy ``i % 4``).
 4. **Statistics.** :func:`sfo_repro.stats.bootstrap_compare` on two
@@ -101,7 +106,7 @@ class _Worlds:
     def __init__(self):
         from sfo_repro.sim import Simulator
 
-        self.sims = {"optimised": Simulator(), "naive": Simulator(settle_to_rest=False, cache_render=False)}
+        self.sims = {"optimised": Simulator(), "naive": Simulator(settle_to_rest=False, cache_render=False, reuse_load=False)}
         self.sets = {}
 
     def objects(self, name: str):
@@ -139,12 +144,17 @@ def time_env(worlds: _Worlds, env_name: str, mode: str, settings: BenchSettings,
     perception = make_perception(config.perception)
     sim_perf: dict = {}
     run_perf: dict = {}
+    heap_perf: dict = {}  # the coding's share of heap generation
     heap_s = 0.0
     n_trials = n_attempts = n_picks = 0
     t_start = time.perf_counter()
     for trial in range(settings.trials):
         t0 = time.perf_counter()
-        heap = make_heap(sim, config, trial, object_set)
+        sim.perf = heap_perf
+        try:
+            heap = make_heap(sim, config, trial, object_set)
+        finally:
+            sim.perf = None
         heap_s += time.perf_counter() - t0
         sim.perf = sim_perf
         try:
@@ -170,7 +180,8 @@ def time_env(worlds: _Worlds, env_name: str, mode: str, settings: BenchSettings,
     }
     split["other"] = max(0.0, total - sum(split.values()))
     return {"seconds": total, "trials": n_trials, "attempts": n_attempts, "picks": n_picks,
-            "settle_steps": int(sim_perf.get("settle_steps", 0)), "split_s": split}
+            "settle_steps": int(sim_perf.get("settle_steps", 0)), "split_s": split,
+            "heap_coding_s": heap_perf.get("coding", 0.0)}
 
 
 def _median_runs(runs: list[dict]) -> dict:
@@ -188,6 +199,8 @@ def _median_runs(runs: list[dict]) -> dict:
         "s_per_trial": med(r["seconds"] / r["trials"] for r in runs),
         "s_per_attempt": med(r["seconds"] / max(r["attempts"], 1) for r in runs),
         "split_s_per_trial": {k: med(r["split_s"][k] / r["trials"] for r in runs) for k in PHASES},
+        # part of "heap": what a heap made from a cached placement still costs
+        "heap_coding_s_per_trial": med(r["heap_coding_s"] / r["trials"] for r in runs),
     }
     out["split_fraction"] = {k: med(r["split_s"][k] / r["seconds"] for r in runs) for k in PHASES}
     return out
@@ -199,18 +212,29 @@ def time_scaling(settings: BenchSettings) -> dict:
 
     config = RunConfig(env=settings.scaling_env, seed=settings.seed)
     out = {"env": settings.scaling_env, "heaps": settings.scaling_trials,
-           "trials": settings.scaling_trials * len(settings.policies)}
+           "trials": settings.scaling_trials * len(settings.policies), "load_average_before": os.getloadavg()[0]}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory(prefix="sfo_bench_") as tmp:
+            cpu0 = _cpu_seconds()
             t0 = time.perf_counter()
             summary = run_experiment(config, settings.policies, settings.scaling_trials, tmp, workers=workers,
                                      progress=False)
             out[f"seconds_{workers}w"] = time.perf_counter() - t0
+            out[f"cpu_seconds_{workers}w"] = _cpu_seconds() - cpu0
             if summary.errors:
                 raise RuntimeError(f"scaling run with {workers} workers had errors: {sorted(summary.errors)}")
+    out["load_average_after"] = os.getloadavg()[0]
     out["speedup_2w"] = out["seconds_1w"] / out["seconds_2w"]
+    # CPU the 2-worker run got per wall second: < 2 means the machine did not give it two cores
+    out["cpus_used_2w"] = out["cpu_seconds_2w"] / out["seconds_2w"]
     out["trials_per_s_2w"] = out["trials"] / out["seconds_2w"]
     return out
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and its reaped children."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def time_memory(worlds: _Worlds, settings: BenchSettings, tick: Callable[[], None] = lambda: None) -> dict:
@@ -318,20 +342,46 @@ def run_bench(settings: BenchSettings = BenchSettings(), *, progress: bool = Tru
 
 
 def project(result: dict) -> dict:
-    """Wall time of Tables II and III at paper scale (4 envs x 4 policies x
-    500 trials + 4 radii x 100 circle trials on ``placement``) from the
-    optimised per-trial times, on 2 workers at the measured speed-up (or 2x
-    when scaling was not measured)."""
+    """Wall time of Tables II and III at paper scale from the optimised
+    per-trial times, on 2 workers at the measured speed-up (2x when scaling
+    was not measured). Environments not measured take the mean of those
+    measured.
+
+    Table II: 4 environments x 4 policies x 500 trials. Environments with
+    the same object set start from the same placements (the heap cache
+    settles each once, :class:`~sfo_repro.sim.heap.HeapCache`), so dropping
+    and settling is counted once per object set (``type``, ``placement`` and
+    ``both`` share SFO's; ``egad`` has its own) and every environment pays
+    its coding (``heap_coding_s_per_trial``). Table III: 4 radii x 100
+    circle trials on ``placement``; r = 0.015 m is Table II's run, so 300
+    new trials, all on cached coded heaps. 8,400 trials in all, 8,300 simulated.
+    """
+    from sfo_repro.environments import TABLE_II_ENVS, get_env
+    from sfo_repro.report.runs import TABLE_III_ENV, TABLE_III_RADII
+
     envs = result.get("envs", {})
     per = {e: v["optimised"]["s_per_trial"] for e, v in envs.items()}
     if not per:
         return {}
-    mean = float(np.mean(list(per.values())))
-    table2 = sum(per.get(e, mean) * 4 * 500 for e in ("type", "placement", "both", "egad"))
-    table3 = per.get("placement", mean) * 4 * 100
+    coding = {e: v["optimised"].get("heap_coding_s_per_trial", 0.0) for e, v in envs.items()}
+    settle = {e: v["optimised"]["split_s_per_trial"]["heap"] - coding[e] for e, v in envs.items()}  # drop + settle
+    mean, mean_settle = float(np.mean(list(per.values()))), float(np.mean(list(settle.values())))
+    mean_coding = float(np.mean(list(coding.values())))
+    # a trial on a cached placement: everything but dropping and settling
+    work = {e: per.get(e, mean) - settle.get(e, mean_settle) for e in (*TABLE_II_ENVS, TABLE_III_ENV)}
+    groups: dict[tuple, list[float]] = {}
+    for e in TABLE_II_ENVS:
+        spec = get_env(e)
+        groups.setdefault((spec.object_set, spec.fixed_objects), []).append(settle.get(e, mean_settle))
+    heaps_once = sum(float(np.mean(h)) for h in groups.values())
+    table2 = 500 * 4 * (sum(work[e] for e in TABLE_II_ENVS) + heaps_once)
+    # the radius runs find Table II's coded heaps: no coding either
+    table3 = 100 * (len(TABLE_III_RADII) - 1) * (work[TABLE_III_ENV] - coding.get(TABLE_III_ENV, mean_coding))
     speedup = result.get("scaling", {}).get("speedup_2w", 2.0)
     one = table2 + table3
-    return {"trials": 8400, "worker_seconds": one, "wall_seconds_2w": one / speedup, "speedup_used": speedup}
+    return {"trials": 8400, "trials_simulated": 8300, "worker_seconds": one, "table2_worker_seconds": table2,
+            "table3_worker_seconds": table3, "wall_seconds_2w": one / speedup, "speedup_used": speedup,
+            "paper_scale_estimate_min": one / speedup / 60.0}
 
 
 def format_report(result: dict) -> str:
@@ -351,7 +401,8 @@ def format_report(result: dict) -> str:
     if "scaling" in result:
         sc = result["scaling"]
         lines += ["", f"scaling ({sc['env']}, {sc['trials']} trials): 1 worker {sc['seconds_1w']:.1f} s, "
-                      f"2 workers {sc['seconds_2w']:.1f} s, speed-up {sc['speedup_2w']:.2f}x"]
+                      f"2 workers {sc['seconds_2w']:.1f} s, speed-up {sc['speedup_2w']:.2f}x "
+                      f"({sc['cpus_used_2w']:.2f} CPUs busy; load average {sc['load_average_before']:.1f})"]
     if "memory" in result:
         mm = result["memory"]
         lines += ["", f"memory ({mm['env']}, {mm['trials']} trials in one worker): RSS {mm['rss_start_mib']:.0f} -> "
@@ -363,7 +414,7 @@ def format_report(result: dict) -> str:
     pr = result.get("projection")
     if pr:
         lines += ["", f"projection, Tables II + III at paper scale ({pr['trials']} trials): {pr['worker_seconds'] / 60:.1f} "
-                      f"worker-minutes, {pr['wall_seconds_2w'] / 60:.1f} min wall on 2 workers "
+                      f"worker-minutes, {pr['paper_scale_estimate_min']:.1f} min wall on 2 workers "
                       f"(speed-up {pr['speedup_used']:.2f}x)"]
     lines += ["", f"peak RSS {result['peak_rss_mib']:.0f} MiB; bench took {result['seconds']:.0f} s"]
     return "\n".join(lines)

@@ -36,6 +36,7 @@ def test_bench_reports_every_figure_for_both_modes(tiny):
         assert sum(r["split_s_per_trial"][p] for p in PHASES if p != "other") <= r["s_per_trial"] * (1 + 1e-9)
         assert r["trials_per_s"] == pytest.approx(1 / r["s_per_trial"])
         assert r["attempts"] >= r["picks"] >= 1
+        assert 0 < r["heap_coding_s_per_trial"] < r["split_s_per_trial"]["heap"]
     assert both["naive_over_optimised"] > 0
     mem = tiny["memory"]
     assert mem["trials"] == 3 and [s["trials"] for s in mem["samples"]] == [0, 1, 2, 3]
@@ -82,15 +83,15 @@ def test_cli_bench_rejects_unknown_environment(capsys):
 
 
 def test_speedups_off_give_the_same_attempt_log():
-    """Render cache, load-render reuse, scene reuse and the disc-mask cache
-    change nothing: with them off (settling to rest kept, the physics being
+    """Render cache, load-render reuse, skipped reloads, scene reuse and the
+    disc-mask cache change nothing: with them off (settling to rest kept, the physics being
     the same) the swap policy's rows are identical, wall time aside."""
     config = RunConfig("both", seed=5)
     env = config.spec
     objects = load_object_set(env.object_set)
     logs = []
     for fast in (True, False):
-        with Simulator(cache_render=fast) as sim:
+        with Simulator(cache_render=fast, reuse_load=fast) as sim:
             heap = make_heap(sim, config, 0, objects)
             rows = []
             for _ in range(2):  # the second load of the same heap reuses its first render when caching
@@ -103,3 +104,36 @@ def test_speedups_off_give_the_same_attempt_log():
             logs.append(rows[0])
     assert logs[0] == logs[1]
     assert len(logs[0][0]) >= 2
+
+
+def test_projection_counts_each_object_sets_heaps_once():
+    """1 s per trial, of which 0.25 s heap generation (0.05 s of it coding),
+    in all four environments: Table II = 2000 x (4 x 0.80 (a trial on a
+    cached placement) + 0.20 (SFO placements, shared by type, placement and
+    both) + 0.20 (egad)) = 7200 s; Table III = 300 new trials on cached
+    coded heaps x 0.75 = 225 s."""
+    from sfo_repro.bench import project
+
+    envs = {e: {"optimised": {"s_per_trial": 1.0, "split_s_per_trial": {"heap": 0.25}, "heap_coding_s_per_trial": 0.05}}
+            for e in ("type", "placement", "both", "egad")}
+    pr = project({"envs": envs})
+    assert pr["table2_worker_seconds"] == pytest.approx(7200.0)
+    assert pr["table3_worker_seconds"] == pytest.approx(225.0)
+    assert pr["paper_scale_estimate_min"] == pytest.approx(7425.0 / 2 / 60)
+    scaled = project({"envs": envs, "scaling": {"speedup_2w": 1.7}})
+    assert scaled["wall_seconds_2w"] == pytest.approx(7425.0 / 1.7) and scaled["speedup_used"] == 1.7
+    # only 'both' measured: the others take its figures
+    assert project({"envs": {"both": envs["both"]}})["worker_seconds"] == pytest.approx(7425.0)
+    assert project({"envs": {}}) == {}
+
+
+def test_scaling_reports_wall_and_cpu_seconds():
+    from sfo_repro.bench import time_scaling
+
+    sc = time_scaling(BenchSettings(policies=("markov",), scaling_trials=1))
+    assert sc["trials"] == 1 and sc["heaps"] == 1
+    for w in (1, 2):
+        assert sc[f"seconds_{w}w"] > 0 and sc[f"cpu_seconds_{w}w"] > 0
+    assert sc["speedup_2w"] == pytest.approx(sc["seconds_1w"] / sc["seconds_2w"])
+    assert sc["cpus_used_2w"] == pytest.approx(sc["cpu_seconds_2w"] / sc["seconds_2w"])
+    assert sc["load_average_before"] >= 0 and sc["load_average_after"] >= 0

@@ -61,6 +61,39 @@ def test_face_adjacency_merges_duplicated_vertices():
     assert (np.diff(indptr) == 3).all()
 
 
+def _adjacency_by_unique(vertices, faces, decimals=6):
+    """The plain statement of face adjacency (the spec the fast version must equal):
+    merge vertices equal after rounding, then faces sharing an edge are adjacent."""
+    _, vid = np.unique(np.round(np.asarray(vertices, float), decimals), axis=0, return_inverse=True)
+    f = vid.reshape(-1)[np.asarray(faces, np.int64)]
+    nbrs = [set() for _ in range(len(faces))]
+    by_edge = {}
+    for i, tri in enumerate(f):
+        for a, b in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+            if a != b:
+                by_edge.setdefault((min(a, b), max(a, b)), []).append(i)
+    for owners in by_edge.values():
+        for a, b in zip(owners[:-1], owners[1:]):  # a non-manifold edge chains its faces
+            if a != b:
+                nbrs[a].add(b)
+                nbrs[b].add(a)
+    return nbrs
+
+
+@pytest.mark.parametrize("mesh", [trimesh.creation.icosphere(2), trimesh.creation.cylinder(0.02, 0.05, sections=9),
+                                  trimesh.creation.box((0.03, 0.02, 0.01))])
+def test_face_adjacency_equals_the_plain_statement(mesh):
+    # duplicate every face's vertices (as unmerged OBJ parts are) and put -0.0 where 0.0 is
+    v = np.asarray(mesh.vertices, float)[np.asarray(mesh.faces).reshape(-1)].copy()
+    v[np.isclose(v, 0.0)] = -0.0
+    faces = np.arange(len(v)).reshape(-1, 3)
+    indptr, nb = face_adjacency(v, faces)
+    want = _adjacency_by_unique(v, faces)
+    got = [set(nb[indptr[i]:indptr[i + 1]].tolist()) for i in range(len(faces))]
+    assert got == want
+    assert all(len(s) == 3 for s in got)  # closed meshes: three neighbours per face
+
+
 def test_type_coding_is_balanced():
     env = get_env("type")
     for seed in range(5):

@@ -289,3 +289,60 @@ def test_render_cli_refuses_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["render", "--env", "type", "--seed", "-1", "--out", str(out)])
     assert exc.value.code == 2
+
+
+def test_placement_does_not_depend_on_the_coding(sim):
+    """type, placement and both drop the same objects at the same poses; the
+    heap of one is the placement of another coded anew (what HeapCache shares)."""
+    from sfo_repro.sim.heap import code_placement, placement_of
+
+    ids = choose_objects(ENV, len(OBJECTS), np.random.default_rng(12))
+    heaps = {e: generate_heap(sim, get_env(e), OBJECTS, ids, np.random.default_rng(13),
+                              coding_rng=np.random.default_rng(14), root_seed=2) for e in ("both", "type")}
+    assert heaps["both"].poses == heaps["type"].poses and heaps["both"].hidden != heaps["type"].hidden
+    placement = json.loads(json.dumps(placement_of(heaps["both"].to_dict())))
+    assert code_placement(get_env("type"), OBJECTS, placement, np.random.default_rng(14), root_seed=2) == heaps["type"]
+
+
+def test_heap_cache_round_trip_and_bad_entries(tmp_path):
+    from sfo_repro.sim.heap import HeapCache, placement_of, read_heap_dict
+
+    cache = HeapCache(tmp_path / "heaps")
+    env = get_env("both")
+    heap = {"object_ids": [3, 1], "poses": [[[0.1, 0.2, 0.03], [0.0, 0.0, 0.0, 1.0]], [[0.0, 0.0, 0.01], list(UP)]],
+            "left_out": [7], "settings_digest": SimSettings().digest(), "sim_version": Heap(env="x", object_ids=(),
+                                                                                             poses=(), hidden=()).sim_version}
+    assert cache.get(env, "h", 0, 5) is None
+    cache.put(env, "h", 0, 5, heap)
+    assert cache.get(env, "h", 0, 5) == placement_of(heap)
+    assert cache.get_heap(env, "h", 0, 5) is None  # not a full heap (no coding): refused
+    full = Heap(env="both", object_ids=(3,), poses=(((0.1, 0.2, 0.03), UP),),
+                                 hidden=(HiddenProperties(),), settings_digest=SimSettings().digest()).to_dict()
+    cache.put(env, "h", 0, 6, full)
+    assert cache.get_heap(env, "h", 0, 6) == full and cache.get_heap(get_env("type"), "h", 0, 6) is None
+    # the same placement for every SFO environment; another trial, seed or object set is another entry
+    assert cache.path(get_env("type"), "h", 0, 5) == cache.path(env, "h", 0, 5)
+    assert len({cache.path(env, "h", 0, 6), cache.path(env, "h", 1, 5), cache.path(env, "g", 0, 5),
+                cache.path(get_env("physical"), "h", 0, 5), cache.path(env, "h", 0, 5)}) == 5
+    assert cache.path(get_env("type"), "h", 0, 5, coded=True) != cache.path(env, "h", 0, 5, coded=True)
+    path, _ = cache.path(env, "h", 0, 5)
+    text = path.read_text()
+    for bad in (text[: len(text) // 2], "", "[]", text.replace(SimSettings().digest(), "0" * 16)):
+        path.write_text(bad)
+        assert cache.get(env, "h", 0, 5) is None
+    assert read_heap_dict(path) is None and read_heap_dict(tmp_path / "missing.json") is None
+
+
+def test_reloading_an_untouched_heap_keeps_the_world(sim):
+    heap = make_heap(sim, seed=15)
+    version, uids = sim.version, dict(sim._slot_uid)
+    sim.load(heap, OBJECTS)  # nothing happened since generation ended with this load
+    assert sim.version == version and sim._slot_uid == uids
+    sim.step(1)
+    sim.load(heap, OBJECTS)  # the world moved: rebuilt
+    assert sim.version > version + 1
+    with Simulator(reuse_load=False) as naive:
+        h = make_heap(naive, seed=15)
+        v = naive.version
+        naive.load(h, OBJECTS)
+        assert naive.version > v and h == heap

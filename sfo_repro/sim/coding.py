@@ -39,9 +39,8 @@ geometric region) and continues from there.
 
 from __future__ import annotations
 
-import weakref
 import zlib
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -74,7 +73,10 @@ class CodingSettings:
 
 CODING = CodingSettings()
 
-_adjacency_cache: "weakref.WeakKeyDictionary[ObjectModel, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
+#: Face adjacencies kept (least recently used go first): two heaps' worth. An
+#: unbounded cache grew by ~30 KiB per object ever seen (60 MiB for SFO's 1,929).
+ADJACENCY_CACHE_SIZE = 24
+_adjacency_cache: "OrderedDict[ObjectModel, tuple[np.ndarray, np.ndarray]]" = OrderedDict()
 
 
 def face_adjacency(vertices: np.ndarray, faces: np.ndarray, decimals: int = CODING.merge_decimals) -> tuple[np.ndarray, np.ndarray]:
@@ -86,34 +88,39 @@ def face_adjacency(vertices: np.ndarray, faces: np.ndarray, decimals: int = CODI
     """
     faces = np.asarray(faces, dtype=np.int64)
     m = len(faces)
-    _, vid = np.unique(np.round(np.asarray(vertices, float), decimals), axis=0, return_inverse=True)
-    vid = vid.reshape(-1)
-    f = vid[faces]
-    edges = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    r = np.round(np.asarray(vertices, float), decimals) + 0.0  # + 0.0: -0.0 and 0.0 are one vertex
+    order = np.lexsort(r.T[::-1])
+    rs = r[order]
+    first = np.ones(len(r), dtype=bool)
+    first[1:] = np.any(rs[1:] != rs[:-1], axis=1)
+    vid = np.empty(len(r), dtype=np.int64)
+    vid[order] = np.cumsum(first) - 1  # merged vertex ids (lexicographic rank of the rounded vertex)
+    nv = max(int(vid.max()) + 1, 1) if len(vid) else 1
+    edges = np.sort(vid[faces][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     owner = np.repeat(np.arange(m), 3)
     keep = edges[:, 0] != edges[:, 1]  # degenerate edges join nothing
-    edges, owner = edges[keep], owner[keep]
-    _, key = np.unique(edges, axis=0, return_inverse=True)
-    key = key.reshape(-1)
-    order = np.lexsort((owner, key))
-    key, owner = key[order], owner[order]
+    code, owner = edges[keep, 0] * nv + edges[keep, 1], owner[keep]  # one int64 per edge, lexicographic order
+    order = np.lexsort((owner, code))
+    code, owner = code[order], owner[order]
     # consecutive faces on one edge are adjacent (a non-manifold edge chains them)
-    same = key[1:] == key[:-1]
+    same = code[1:] == code[:-1]
     a, b = owner[:-1][same], owner[1:][same]
     ok = a != b
-    pairs = np.unique(np.concatenate([np.stack([a[ok], b[ok]], 1), np.stack([b[ok], a[ok]], 1)]), axis=0)
+    pairs = np.unique(np.concatenate([a[ok] * m + b[ok], b[ok] * m + a[ok]]))
     indptr = np.zeros(m + 1, dtype=np.int64)
-    np.add.at(indptr, pairs[:, 0] + 1, 1)
-    return np.cumsum(indptr), pairs[:, 1].astype(np.int64)
+    np.add.at(indptr, pairs // m + 1, 1)
+    return np.cumsum(indptr), (pairs % m).astype(np.int64)
 
 
 def _object_adjacency(obj: ObjectModel) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        return _adjacency_cache[obj]
-    except KeyError:
-        adj = face_adjacency(obj.vertices, obj.faces)
-        _adjacency_cache[obj] = adj
-        return adj
+    adj = _adjacency_cache.get(obj)
+    if adj is None:
+        adj = _adjacency_cache[obj] = face_adjacency(obj.vertices, obj.faces)
+        if len(_adjacency_cache) > ADJACENCY_CACHE_SIZE:
+            _adjacency_cache.popitem(last=False)
+    else:
+        _adjacency_cache.move_to_end(obj)
+    return adj
 
 
 def placement_rng(root_seed: int, object_id: int, gripper_name: str) -> np.random.Generator:

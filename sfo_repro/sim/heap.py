@@ -13,6 +13,12 @@ above the wall tops) are dropped again at a fresh random pose, up to
 ``Heap.left_out`` and the heap has fewer slots. If no object stays,
 :class:`~sfo_repro.errors.PlacementError` is raised.
 
+A :class:`HeapCache` stores settled placements on disk by what determines
+them (object set, root seed, trial, simulator version and settings), so every
+run that starts from the same placement -- Table II's policies and its three
+SFO environments, Table III's radii, the perception runs -- settles it once;
+:func:`code_placement` codes it for an environment.
+
 Drop poses and the per-heap coding draws (:func:`~sfo_repro.sim.coding.code_heap`)
 come from separate streams -- ``coding_rng`` if given, else ``rng`` split
 with ``rng.spawn(2)`` -- so the coding does not depend on how many re-drops
@@ -21,8 +27,12 @@ happened.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -31,7 +41,8 @@ from sfo_repro.environments import HEAP_SIZE, EnvSpec
 from sfo_repro.errors import PlacementError
 from sfo_repro.objects.model import ObjectModel
 from sfo_repro.records import HiddenProperties
-from sfo_repro.sim.coding import PHYSICAL_OBJECT_IDS, code_heap
+from sfo_repro.sim.coding import CODING, PHYSICAL_OBJECT_IDS, code_heap
+from sfo_repro.sim.settings import SimSettings
 
 Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 
@@ -92,7 +103,7 @@ class Heap:
         return cls(
             env=str(d["env"]),
             object_ids=tuple(int(i) for i in d["object_ids"]),
-            poses=tuple((tuple(float(x) for x in pos), tuple(float(x) for x in orn)) for pos, orn in d["poses"]),
+            poses=_poses(d["poses"]),
             hidden=tuple(
                 HiddenProperties(
                     ungraspable_by=frozenset(h["ungraspable_by"]),
@@ -105,6 +116,119 @@ class Heap:
             settings_digest=str(d.get("settings_digest", "")),
             sim_version=str(d.get("sim_version", "")),
         )
+
+
+def placement_of(heap: dict) -> dict:
+    """The physical part of a heap (``Heap.to_dict()`` form): which objects
+    lie where, and which were left out -- everything but the coding."""
+    return {k: heap[k] for k in ("object_ids", "poses", "left_out", "settings_digest", "sim_version")}
+
+
+@dataclass(frozen=True)
+class HeapCache:
+    """Settled heaps on disk, named by what determines them.
+
+    The settled poses do not depend on the environment's coding: the
+    objects (:func:`choose_objects`: only ``fixed_objects`` and the object
+    set matter), the drop poses (stream ``heap``) and the physics are the
+    same in ``type``, ``placement`` and ``both``. The cache therefore holds
+    two kinds of entry:
+
+    - a *placement* (:func:`placement_of`), ``<root>/<key>.json``, keyed by
+      a hash of :meth:`inputs` -- object set content hash, ``fixed_objects``,
+      root seed, trial, heap size, :data:`SIM_VERSION` and
+      :meth:`SimSettings.digest`; an environment's heap is that placement
+      coded (:func:`code_placement`);
+    - a *coded heap* (``Heap.to_dict()``), ``<root>/coded/<key>.json``, keyed
+      additionally by the environment's full spec and the coding settings,
+      so runs of one environment that differ only in radius or perception
+      (Table III) do not even code it again.
+
+    JSON round trips floats exactly, so a heap from the cache equals the
+    generated one and the logs are identical with or without the cache.
+    Each file holds ``{"key", "inputs", "placement" | "heap"}``, written
+    atomically; an entry that cannot be read, or whose stored key, version or
+    settings do not match, counts as missing (the caller regenerates and
+    overwrites it).
+    """
+
+    root: Path
+    settings: SimSettings = SimSettings()
+
+    def inputs(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int, coded: bool = False) -> dict:
+        """Everything the placement (``coded``: the heap) of ``(env, seed, trial)`` depends on (JSON-safe)."""
+        d = {"object_set": env.object_set, "object_set_hash": object_set_hash,
+             "fixed_objects": bool(env.fixed_objects), "seed": int(seed), "trial": int(trial),
+             "heap_size": HEAP_SIZE, "sim_version": SIM_VERSION, "settings_digest": self.settings.digest()}
+        if coded:
+            d.update(env=repr(env), coding=repr(CODING))
+        return d
+
+    def path(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int,
+             coded: bool = False) -> tuple[Path, str]:
+        """(file, key) of one placement's (``coded``: heap's) entry."""
+        text = json.dumps(self.inputs(env, object_set_hash, seed, trial, coded), sort_keys=True)
+        key = hashlib.sha256(text.encode()).hexdigest()[:24]
+        return Path(self.root) / ("coded" if coded else "") / f"{key}.json", key
+
+    def get(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int) -> dict | None:
+        """The cached placement, or ``None`` if absent or unreadable."""
+        path, key = self.path(env, object_set_hash, seed, trial)
+        try:
+            entry = json.loads(path.read_text())
+            placement = entry["placement"]
+            ok = (entry["key"] == key and placement["sim_version"] == SIM_VERSION
+                  and placement["settings_digest"] == self.settings.digest()
+                  and len(placement["object_ids"]) == len(placement["poses"]))
+            _poses(placement["poses"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            return None
+        return placement if ok else None
+
+    def get_heap(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int) -> dict | None:
+        """The cached heap of ``env`` (``Heap.to_dict()`` form), or ``None`` if absent or unreadable."""
+        path, key = self.path(env, object_set_hash, seed, trial, coded=True)
+        try:
+            entry = json.loads(path.read_text())
+            if entry["key"] != key:
+                return None
+            heap = entry["heap"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return heap if _valid_heap_dict(heap, self.settings) else None
+
+    def put(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int, heap: dict) -> None:
+        """Store a heap of ``env`` (``Heap.to_dict()`` form) and its placement, replacing entries atomically."""
+        from sfo_repro.paths import atomic_write_text
+
+        for coded, field in ((False, "placement"), (True, "heap")):
+            path, key = self.path(env, object_set_hash, seed, trial, coded)
+            entry = {"key": key, "inputs": self.inputs(env, object_set_hash, seed, trial, coded),
+                     field: heap if coded else placement_of(heap)}
+            atomic_write_text(path, json.dumps(entry, sort_keys=True) + "\n")
+
+
+def read_heap_dict(path: Path, settings: SimSettings = SimSettings()) -> dict | None:
+    """A heap file's ``Heap.to_dict()`` form, or ``None`` when the file is
+    missing, truncated, not a heap, or made by another simulator version or
+    settings (the caller regenerates it)."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return d if _valid_heap_dict(d, settings) else None
+
+
+def _valid_heap_dict(d, settings: SimSettings) -> bool:
+    try:
+        heap = Heap.from_dict(d)
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return False
+    return heap.sim_version == SIM_VERSION and heap.settings_digest == settings.digest()
+
+
+def _poses(poses) -> tuple[Pose, ...]:
+    return tuple((tuple(float(x) for x in pos), tuple(float(x) for x in orn)) for pos, orn in poses)
 
 
 def choose_objects(env: EnvSpec, n_available: int, rng: np.random.Generator | None = None, count: int = HEAP_SIZE) -> tuple[int, ...]:
@@ -164,7 +288,8 @@ def generate_heap(
 ) -> Heap:
     """Drop, settle and code one heap; leaves ``sim`` loaded with it.
 
-    sim : a :class:`~sfo_repro.sim.world.Simulator` (its world is reset).
+    sim : a :class:`~sfo_repro.sim.world.Simulator` (its world is reset);
+        with ``sim.perf`` set, the coding's wall seconds go to ``"coding"``.
     objects : the models to draw from, matched by ``ObjectModel.id``.
     object_ids : set ids to drop, in order (see :func:`choose_objects`).
     rng : this heap's generator: drop poses, and the coding too unless
@@ -207,15 +332,36 @@ def generate_heap(
     kept = [k for k in range(len(models)) if alive[k]]
     if not kept:
         raise PlacementError(f"no object of {list(object_ids)} stayed inside the bin")
-    poses = tuple(sim.body_pose(uids[k]) for k in kept)
-    placed = [models[k] for k in kept]
-    heap = Heap(
+    placement = {
+        "object_ids": [int(models[k].id) for k in kept],
+        "poses": [sim.body_pose(uids[k]) for k in kept],
+        "left_out": [int(models[k].id) for k in range(len(models)) if not alive[k]],
+        "settings_digest": s.digest(),
+        "sim_version": SIM_VERSION,
+    }
+    perf = sim.perf
+    t0 = time.perf_counter() if perf is not None else 0.0
+    heap = code_placement(env, objects, placement, code_rng, root_seed=root_seed)
+    if perf is not None:
+        perf["coding"] = perf.get("coding", 0.0) + time.perf_counter() - t0
+    sim.load(heap, objects)
+    return heap
+
+
+def code_placement(env: EnvSpec, objects: Sequence[ObjectModel], placement: dict, coding_rng: np.random.Generator,
+                   *, root_seed: int = 0) -> Heap:
+    """The heap of ``env`` on a settled placement (:func:`placement_of`
+    form): the placement's objects and poses, coded with ``coding_rng``.
+    :func:`generate_heap` ends with this call, so coding a cached placement
+    gives exactly the heap generation gives."""
+    by_id = {o.id: o for o in objects}
+    placed = [by_id[int(i)] for i in placement["object_ids"]]
+    return Heap(
         env=env.name,
         object_ids=tuple(int(m.id) for m in placed),
-        poses=poses,
-        hidden=code_heap(env, placed, code_rng, root_seed=root_seed),
-        left_out=tuple(int(models[k].id) for k in range(len(models)) if not alive[k]),
-        settings_digest=s.digest(),
+        poses=_poses(placement["poses"]),
+        hidden=code_heap(env, placed, coding_rng, root_seed=root_seed),
+        left_out=tuple(int(i) for i in placement["left_out"]),
+        settings_digest=str(placement["settings_digest"]),
+        sim_version=str(placement["sim_version"]),
     )
-    sim.load(heap, placed)
-    return heap

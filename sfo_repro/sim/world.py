@@ -18,8 +18,13 @@ body gets its own collision-filter group bit (bin: bit 0, slot ``k``: bit
 rays that see only one object.
 
 Memory. ``resetSimulation`` frees every shape and body: resident memory
-stays flat over 200 :meth:`Simulator.load` cycles of a 12-object heap
-(measured, SFO set), so one simulator can serve a worker for a whole run.
+stays flat over repeated :meth:`Simulator.load` cycles of the same heaps. What
+grew with every *new* object was caching: pybullet keeps every parsed OBJ file
+for the life of the process (its file cache, switched off here with
+``enableFileCaching=0``: each load re-reads the ~12 small files, a few ms, and
+builds the same shapes) and the simulator kept one face locator per object
+ever seen (now an LRU of :data:`LOCATOR_CACHE_SIZE`). Both grew until the
+object set (1,929 objects) was exhausted, about 0.5 MiB per heap.
 
 Speed. Settling after a pick stops as soon as the heap is at rest
 (``settle_to_rest``), observations are rendered only when the world changed
@@ -45,6 +50,7 @@ import shutil
 import tempfile
 import time
 import weakref
+from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
@@ -59,6 +65,10 @@ from sfo_repro.sim.settings import SimSettings
 
 #: Collision-filter group bits are per slot; one 32-bit mask holds 30 objects.
 MAX_SLOTS = 30
+
+#: Face locators kept per simulator (least recently used go first): two
+#: heaps' worth, so the four policies on a heap never rebuild one.
+LOCATOR_CACHE_SIZE = 2 * MAX_SLOTS
 
 
 def _obj_text(model: ObjectModel) -> str:
@@ -85,26 +95,31 @@ class Simulator:
         Heap generation always settles to rest.
     cache_render : render only when the world changed (True) or on every
         :meth:`observe` (naive). Same images either way.
+    reuse_load : :meth:`load` of the heap loaded last, with nothing stepped,
+        spawned or removed since, keeps the world as it is (True) instead of
+        rebuilding the identical world (naive). Heap generation ends with a
+        load, so the first policy on a fresh heap starts without a rebuild.
     perf : ``None``, or a dict that accumulates wall seconds under
         ``"settle"``, ``"render"``, ``"outcome"`` (and step counts under
         ``"settle_steps"``); off costs one ``is None`` test per call.
     """
 
     def __init__(self, settings: SimSettings = SimSettings(), *, settle_to_rest: bool = True,
-                 cache_render: bool = True):
+                 cache_render: bool = True, reuse_load: bool = True):
         self.settings = settings
         self.settle_to_rest = bool(settle_to_rest)
         self.cache_render = bool(cache_render)
+        self.reuse_load = bool(reuse_load)
         self.perf: dict[str, float] | None = None
         # (heap, version right after its load, observation): the first render of the heap loaded last
         self._load_render: tuple[object, int, Observation] | None = None
         self._client = connect_direct()
         self._tmp = tempfile.mkdtemp(prefix="sfo_sim_")
         self._finalizer = weakref.finalize(self, _cleanup, self._client, self._tmp)
-        # per model (by identity; entries go with the model): its OBJ file
-        # (named by a content hash) and its face locator
+        # per model (by identity; entries go with the model): its OBJ file (named by a content hash)
         self._obj_files: "weakref.WeakKeyDictionary[ObjectModel, str]" = weakref.WeakKeyDictionary()
-        self._locators: "weakref.WeakKeyDictionary[ObjectModel, FaceLocator]" = weakref.WeakKeyDictionary()
+        # face locators of the models used last (bounded: an object set has thousands of models)
+        self._locators: "OrderedDict[ObjectModel, FaceLocator]" = OrderedDict()
         self.version = 0
         self._heap = None
         self._slot_uid: dict[int, int] = {}
@@ -138,7 +153,7 @@ class Simulator:
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(
             fixedTimeStep=s.time_step, numSolverIterations=s.solver_iterations,
-            deterministicOverlappingPairs=1, physicsClientId=c,
+            deterministicOverlappingPairs=1, enableFileCaching=0, physicsClientId=c,
         )
         p.setGravity(0, 0, -s.gravity, physicsClientId=c)
         self._slot_uid.clear()
@@ -273,6 +288,11 @@ class Simulator:
             raise ValueError(f"objects with ids {missing} are not in the given sequence")
         if heap.n_objects > MAX_SLOTS:
             raise ValueError(f"at most {MAX_SLOTS} objects per heap")
+        lr = self._load_render
+        if (self.reuse_load and lr is not None and lr[0] is heap and lr[1] == self.version
+                and len(self._slot_model) == heap.n_objects
+                and all(self._slot_model[k] is by_id[oid] for k, oid in enumerate(heap.object_ids))):
+            return  # the world is exactly as loading this heap left it: a rebuild would give the same
         self.reset_world()
         for slot, (oid, (pos, orn), hidden) in enumerate(zip(heap.object_ids, heap.poses, heap.hidden)):
             model = by_id[oid]
@@ -322,6 +342,10 @@ class Simulator:
         if loc is None:
             loc = FaceLocator(model.vertices, model.faces)
             self._locators[model] = loc
+            if len(self._locators) > LOCATOR_CACHE_SIZE:
+                self._locators.popitem(last=False)
+        else:
+            self._locators.move_to_end(model)
         return loc
 
     # ------------------------------------------------------------ sensing
