@@ -22,15 +22,30 @@ On disk (``out_dir``)::
 Every file is written atomically (temporary file, then rename) as each trial
 finishes: an interrupted run loses only the trials in flight, and running the
 same command again reuses what is done.
+
+Heaps are also shared *between* runs through an optional
+:class:`~sfo_repro.sim.heap.HeapCache` (``heap_cache``): a heap depends only
+on the environment, object set, root seed, trial and simulator, not on the
+radius or the perception, so Table III's radius runs and the perception runs
+reuse Table II's heaps; and its settled placement does not depend on the
+environment's coding, so ``type``, ``placement`` and ``both`` drop and settle
+each placement once. A heap read back is the heap generated, so the logs are
+the same with or without the cache.
+
+Workers receive chunks of heaps (:func:`run_chunk`), a few per task, so that
+the per-task overhead of a process pool or dask is paid once per chunk.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
+import os
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +73,13 @@ class RunConfig:
     radius, min_radius : circle/swap disc radius r and swap's floor r' (metres).
     perception : ``"oracle"`` (the paper's simulation) or ``"estimated"`` (depth only).
     max_failures : rule (c).
+    persist_cache : the cache policy's failure cache carries over from trial
+        ``i`` to ``i + 1`` (the paper notes it can). Its trials then run in
+        trial order in the calling process (:func:`run_persistent`), whatever
+        ``workers``, so the log is the same for any worker count; finishing
+        such a run re-runs all its cache trials from trial 0. Off by default,
+        and left out of :meth:`to_dict` when off, so runs made before the
+        option keep their cache key and ``run.json``.
     """
 
     env: str
@@ -66,6 +88,7 @@ class RunConfig:
     min_radius: float | None = None
     perception: str = "oracle"
     max_failures: int = MAX_FAILURES
+    persist_cache: bool = False
     timing: TimingModel = field(default_factory=TimingModel)
     sim_version: str = SIM_VERSION
 
@@ -88,6 +111,8 @@ class RunConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["timing"] = asdict(self.timing)
+        if not self.persist_cache:
+            del d["persist_cache"]
         return d
 
 
@@ -226,7 +251,8 @@ class TrialTask:
     config: RunConfig
     trial: int
     policies: tuple[str, ...]
-    heap: dict | None = None  # cached heap, or None to generate it
+    heap: dict | None = None  # this run's heap of the trial, or None to make it
+    placement: dict | None = None  # a cached placement to code (HeapCache), or None to generate it
 
 
 @dataclass(frozen=True)
@@ -283,8 +309,37 @@ def make_heap(sim, config: RunConfig, trial: int, object_set):
                          coding_rng=trial_rng(config.seed, trial, "coding"), root_seed=config.seed)
 
 
-def run_task(task: TrialTask) -> TrialResult:
-    """Worker entry point: build (or reuse) the heap, run each policy on it."""
+def code_cached_heap(config: RunConfig, trial: int, object_set, placement: dict):
+    """The heap :func:`make_heap` would make, from its cached placement
+    (:class:`~sfo_repro.sim.heap.HeapCache`): coded from the same "coding" stream."""
+    from sfo_repro.sim.heap import code_placement
+
+    return code_placement(config.spec, object_set.objects, placement, trial_rng(config.seed, trial, "coding"),
+                          root_seed=config.seed)
+
+
+def run_chunk(tasks: Sequence[TrialTask]) -> list[TrialResult]:
+    """Worker entry point: :func:`run_task` on each task of a chunk, in order."""
+    return [run_task(t) for t in tasks]
+
+
+#: Most heaps per worker task (a chunk of 8 heaps x 4 policies is ~10 s).
+MAX_CHUNK = 8
+
+
+def chunk_tasks(tasks: Sequence[TrialTask], workers: int) -> list[tuple[TrialTask, ...]]:
+    """Consecutive chunks of ``tasks``: about four chunks per worker, at
+    most :data:`MAX_CHUNK` tasks each (one task per chunk when serial)."""
+    if workers <= 1:
+        size = 1
+    else:
+        size = max(1, min(MAX_CHUNK, -(-len(tasks) // (4 * workers))))
+    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+
+
+def run_task(task: TrialTask, instances: dict[str, Policy] | None = None) -> TrialResult:
+    """Worker entry point: build (or reuse) the heap, run each policy on it.
+    ``instances`` : policy objects to use instead of fresh ones, by name."""
     from sfo_repro.sim.heap import Heap
 
     t0 = time.perf_counter()
@@ -298,7 +353,12 @@ def run_task(task: TrialTask) -> TrialResult:
     try:
         object_set = state.objects(env.object_set)
         sim = state.simulator()
-        heap = Heap.from_dict(heap_dict) if heap_dict is not None else make_heap(sim, config, task.trial, object_set)
+        if heap_dict is not None:
+            heap = Heap.from_dict(heap_dict)
+        elif task.placement is not None:
+            heap = code_cached_heap(config, task.trial, object_set, task.placement)
+        else:
+            heap = make_heap(sim, config, task.trial, object_set)
         heap_dict = heap.to_dict()
     except Exception:  # the heap itself failed: every policy of this trial fails
         err = traceback.format_exc()
@@ -306,7 +366,7 @@ def run_task(task: TrialTask) -> TrialResult:
     perception = make_perception(config.perception)
     for name in task.policies:
         try:
-            policy = make_policy(name, radius=config.radius, min_radius=config.min_radius)
+            policy = (instances or {}).get(name) or make_policy(name, radius=config.radius, min_radius=config.min_radius)
             trial_rows, end = run_trial(
                 sim, env, heap, object_set.objects, policy, seed=config.seed, trial=task.trial,
                 perception=perception, timing=config.timing, max_failures=config.max_failures,
@@ -361,14 +421,19 @@ class RunDir:
         """Write ``run.json`` or check that the existing one matches: a run
         directory never mixes trials made under different settings."""
         want = {"config": config.to_dict(), "object_set_hash": object_set_hash}
+        if config.perception == "estimated":  # the segments' embeddings, hence the numbers, depend on the weights
+            from sfo_repro.perception.embedding import weights_digest
+
+            want["embedding_digest"] = weights_digest()
         path = self.root / "run.json"
         if path.exists():
             have = json.loads(path.read_text())
             if have != want:
                 diff = [k for k in sorted(set(have["config"]) | set(want["config"]))
                         if have["config"].get(k) != want["config"].get(k)]
-                if have.get("object_set_hash") != object_set_hash:
-                    diff.append("object_set_hash")
+                for key in ("object_set_hash", "embedding_digest"):
+                    if have.get(key) != want.get(key):
+                        diff.append(key)
                 raise UserInputError(
                     f"{self.root} holds a run made with other settings ({', '.join(diff)}); "
                     "choose another --out directory")
@@ -387,19 +452,48 @@ class RunSummary:
 
 
 def _executor_map(tasks: list[TrialTask], workers: int, scheduler: str | None) -> Iterable[TrialResult]:
-    """Yield results as they finish (serial, local processes, or dask)."""
+    """Yield results as their chunks finish (serial, local processes, or dask)."""
+    for results in _chunk_map(chunk_tasks(tasks, workers), workers, scheduler):
+        yield from results
+
+
+#: Environment of the worker processes this module starts: one BLAS thread
+#: each. OpenBLAS otherwise starts one thread per core in every worker, and
+#: their busy-waiting halved each of 2 workers' speed on 2 cores (measured:
+#: 2 workers no faster than 1).
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _worker_env():
+    """Processes started inside inherit :data:`WORKER_ENV` (this process's
+    environment is restored on exit; its own BLAS is already loaded)."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update(WORKER_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str | None) -> Iterable[list[TrialResult]]:
     if scheduler is not None:
         from distributed import Client, LocalCluster, as_completed
 
         if scheduler == "local":
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+            with _worker_env():
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=40)
             client = Client(cluster)
         else:
             cluster = None
             client = Client(scheduler)
         try:
-            futures = client.map(run_task, tasks, pure=False)
+            futures = client.map(run_chunk, chunks, pure=False)
             for fut in as_completed(futures):
                 yield fut.result()
         finally:
@@ -408,26 +502,67 @@ def _executor_map(tasks: list[TrialTask], workers: int, scheduler: str | None) -
                 cluster.close()
         return
     if workers <= 1:
-        for t in tasks:
-            yield run_task(t)
+        for c in chunks:
+            yield run_chunk(c)
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_task, t) for t in tasks]
+        with _worker_env():  # the pool starts its processes on submit
+            futures = [pool.submit(run_chunk, c) for c in chunks]
         for fut in cf_completed(futures):
             yield fut.result()
 
 
+#: The policy whose memory ``RunConfig.persist_cache`` carries across trials.
+PERSISTENT_POLICY = "cache"
+
+
+def run_persistent(tasks: Sequence[TrialTask], policy=None) -> Iterable[TrialResult]:
+    """Run ``tasks`` (one per trial, ascending, each of the cache policy only)
+    in this process with one :class:`~sfo_repro.policies.CachePolicy`
+    (``persist=True``; ``policy`` to pass your own) carried from trial to
+    trial: its failure cache at trial ``i + 1`` holds trial ``i``'s."""
+    from sfo_repro.policies import CachePolicy
+
+    policy = CachePolicy(persist=True) if policy is None else policy
+    for task in tasks:
+        yield run_task(task, {PERSISTENT_POLICY: policy})
+
+
+def _split_persistent(config: RunConfig, tasks: list[TrialTask], out: "RunDir", n_trials: int,
+                      policies: tuple[str, ...]) -> tuple[list[TrialTask], list[TrialTask]]:
+    """(tasks without the persistent policy, the chain of its trials 0 .. n - 1
+    if any of them is missing, else [])."""
+    if not config.persist_cache or PERSISTENT_POLICY not in policies:
+        return tasks, []
+    by_trial = {t.trial: t for t in tasks}
+    rest = [replace(t, policies=tuple(p for p in t.policies if p != PERSISTENT_POLICY)) for t in tasks]
+    rest = [t for t in rest if t.policies]
+    if all(out.is_done(PERSISTENT_POLICY, i) for i in range(n_trials)):
+        return rest, []
+    from sfo_repro.sim.heap import read_heap_dict
+
+    chain = [replace(by_trial[i], policies=(PERSISTENT_POLICY,)) if i in by_trial
+             else TrialTask(config, i, (PERSISTENT_POLICY,), read_heap_dict(out.heap(i)))
+             for i in range(n_trials)]
+    return rest, chain
+
+
 def run_experiment(config: RunConfig, policies: Sequence[str], n_trials: int, out_dir: Path | str, *,
                    workers: int = 1, scheduler: str | None = None, progress: bool = True,
-                   on_result: Callable[[TrialResult], None] | None = None) -> RunSummary:
+                   on_result: Callable[[TrialResult], None] | None = None,
+                   heap_cache: Path | str | None = None) -> RunSummary:
     """Run (or finish) ``n_trials`` trials of each policy into ``out_dir``.
 
     Finished trials found in ``out_dir`` are reused; missing and failed ones
     are run. Trials that raise are recorded with their traceback under
     ``done/`` and reported in :attr:`RunSummary.errors`; the others go on.
+    ``heap_cache``: folder of a :class:`~sfo_repro.sim.heap.HeapCache`
+    shared between runs (``None``: heaps come from ``out_dir`` or are
+    generated). A heap file in ``out_dir`` or the cache that cannot be read
+    is regenerated and rewritten.
     """
     from tqdm.auto import tqdm
 
@@ -442,23 +577,42 @@ def run_experiment(config: RunConfig, policies: Sequence[str], n_trials: int, ou
     out = RunDir(writable_dir(out_dir))
     object_set_hash = _object_set_hash(config.spec.object_set)
     out.check_config(config, object_set_hash)
+    # the simulator's modules import pybullet, which prints a banner: only after the checks above
+    from sfo_repro.sim.heap import HeapCache, read_heap_dict
 
     t0 = time.perf_counter()
+    cache = HeapCache(Path(heap_cache)) if heap_cache is not None else None
+    env = config.spec
     tasks = []
     n_reused = 0
+    have_heap: set[int] = set()  # trials whose heap file in out_dir is sound
+    in_cache: set[int] = set()  # trials whose placement and coded heap are both cached
     for trial in range(n_trials):
         todo = tuple(p for p in policies if not out.is_done(p, trial))
         n_reused += len(policies) - len(todo)
         if todo:
-            hp = out.heap(trial)
-            heap = json.loads(hp.read_text()) if hp.exists() else None
-            tasks.append(TrialTask(config, trial, todo, heap))
+            heap = read_heap_dict(out.heap(trial))
+            if heap is not None:
+                have_heap.add(trial)
+            placement = None
+            if cache is not None:
+                coded = cache.get_heap(env, object_set_hash, config.seed, trial)
+                placement = cache.get(env, object_set_hash, config.seed, trial)
+                if coded is not None and placement is not None:
+                    in_cache.add(trial)  # both entries sound: nothing to write back
+                if heap is None:
+                    heap = coded
+            tasks.append(TrialTask(config, trial, todo, heap, placement if heap is None else None))
     errors: dict[tuple[str, int], str] = {}
     bar = tqdm(total=len(tasks), desc=f"{config.env}: {len(tasks)} heaps", unit="heap", disable=not progress or not tasks,
                leave=False)
-    for res in _executor_map(tasks, workers, scheduler):
-        if res.heap is not None and not out.heap(res.trial).exists():
-            _atomic_write_json(out.heap(res.trial), res.heap)
+    tasks, chained = _split_persistent(config, tasks, out, n_trials, policies)
+    for res in itertools.chain(_executor_map(tasks, workers, scheduler), run_persistent(chained)):
+        if res.heap is not None:
+            if res.trial not in have_heap:
+                _atomic_write_json(out.heap(res.trial), res.heap)
+            if cache is not None and res.trial not in in_cache:
+                cache.put(env, object_set_hash, config.seed, res.trial, res.heap)
         for p, rows in res.rows.items():
             _write_rows(out.log(p, res.trial), rows)
             _atomic_write_json(out.done(p, res.trial), {"end_reason": res.ends[p], "n_attempts": len(rows), "error": None})

@@ -130,3 +130,95 @@ def test_bad_arguments_are_user_errors(tmp_path):
         RunConfig(ENV, seed=-1)
     with pytest.raises(UserInputError):
         run_experiment(RunConfig(ENV), ("greedy",), 1, tmp_path, progress=False)
+
+
+def test_heap_cache_gives_the_same_log_and_is_shared_across_environments(serial_run, tmp_path, monkeypatch):
+    import sfo_repro.runner as runner
+
+    cache = tmp_path / "heaps"
+    run_experiment(RunConfig(ENV, seed=3), POLICIES, 3, tmp_path / "fill", heap_cache=cache, progress=False)
+    assert len(list(cache.glob("*.json"))) == len(list(cache.glob("coded/*.json"))) == 3
+    pd.testing.assert_frame_equal(_log(serial_run), _log(tmp_path / "fill"))
+
+    def no_generation(*a, **k):
+        raise AssertionError("a cached placement was generated again")
+
+    fresh = tmp_path / "placement-fresh"
+    run_experiment(RunConfig("placement", seed=3), ("markov",), 1, fresh, progress=False)  # no cache
+    monkeypatch.setattr(runner, "make_heap", no_generation)
+    out = tmp_path / "cached"
+    assert not run_experiment(RunConfig(ENV, seed=3), POLICIES, 3, out, heap_cache=cache, progress=False).errors
+    pd.testing.assert_frame_equal(_log(serial_run), _log(out))
+    other = tmp_path / "placement-cached"  # another coding of the same placements
+    assert not run_experiment(RunConfig("placement", seed=3), ("markov",), 1, other, heap_cache=cache,
+                              progress=False).errors
+    assert len(list(cache.glob("*.json"))) == 3 and len(list(cache.glob("coded/*.json"))) == 4
+    import sfo_repro.sim.heap as heap_module
+
+    monkeypatch.setattr(heap_module, "code_heap", no_generation)  # a coded heap is not coded again
+    again = tmp_path / "placement-radius"
+    assert not run_experiment(RunConfig("placement", seed=3, radius=0.03), ("markov",), 1, again, heap_cache=cache,
+                              progress=False).errors
+    assert json.loads((again / "heaps" / "trial-00000.json").read_text()) == \
+        json.loads((other / "heaps" / "trial-00000.json").read_text())
+    pd.testing.assert_frame_equal(_log(fresh, ("markov",)), _log(other, ("markov",)))
+    assert json.loads((fresh / "heaps" / "trial-00000.json").read_text()) == \
+        json.loads((other / "heaps" / "trial-00000.json").read_text())
+
+
+def test_corrupt_cache_and_heap_files_are_regenerated(serial_run, tmp_path):
+    cache = tmp_path / "heaps"
+    out = tmp_path / "run"
+    run_experiment(RunConfig(ENV, seed=3), ("markov",), 1, out, heap_cache=cache, progress=False)
+    entry, coded = next(cache.glob("*.json")), next(cache.glob("coded/*.json"))
+    good, good_coded = entry.read_text(), coded.read_text()
+    entry.write_text(good[:40])  # a partial write
+    coded.write_text(good_coded.replace('"poses"', '"pose"'))  # not a heap
+    (out / "heaps" / "trial-00000.json").write_text("{")
+    for p in ("log", "done"):
+        for f in (out / p).rglob("*.*"):
+            f.unlink()
+    assert not run_experiment(RunConfig(ENV, seed=3), ("markov",), 1, out, heap_cache=cache, progress=False).errors
+    assert entry.read_text() == good and coded.read_text() == good_coded
+    pd.testing.assert_frame_equal(_log(serial_run, ("markov",), 1), _log(out, ("markov",)))
+
+
+def test_chunks_cover_the_tasks_in_order():
+    from sfo_repro.runner import MAX_CHUNK, chunk_tasks
+
+    tasks = list(range(100))
+    for workers, size in ((1, 1), (2, MAX_CHUNK), (4, 7), (16, 2)):
+        chunks = chunk_tasks(tasks, workers)
+        assert [t for c in chunks for t in c] == tasks
+        assert max(len(c) for c in chunks) == size
+    assert chunk_tasks([], 2) == []
+
+
+def test_cli_simulate_uses_the_shared_heap_cache_unless_told_not_to(tmp_path, monkeypatch):
+    import sfo_repro.runner as runner
+    from sfo_repro.cli import main
+    from sfo_repro.experiments import heap_cache_dir
+
+    seen = []
+
+    def fake(config, policies, n_trials, out_dir, **kw):
+        seen.append(kw["heap_cache"])
+        return runner.RunSummary(tmp_path, 0, 0, 0, {}, 0.0)
+
+    monkeypatch.setattr(runner, "run_experiment", fake)
+    args = ["simulate", "--env", ENV, "--policy", "markov", "--trials", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main(args) == 0 and main(args + ["--no-heap-cache"]) == 0
+    assert seen == [heap_cache_dir(), None]
+
+
+def test_cached_estimated_runs_are_keyed_by_the_embedding_weights(monkeypatch, tmp_path):
+    import sfo_repro.perception.embedding as embedding
+    from sfo_repro.experiments import run_dir_for
+
+    monkeypatch.setenv("SFO_REPRO_CACHE", str(tmp_path))
+    est, ora = RunConfig(env="both", perception="estimated"), RunConfig(env="both")
+    before = run_dir_for(est), run_dir_for(ora)
+    monkeypatch.setattr(embedding, "weights_digest", lambda directory=None: "0" * 16)
+    after = run_dir_for(est), run_dir_for(ora)
+    assert before[0] != after[0]  # new weights: a fresh folder for estimated runs
+    assert before[1] == after[1]  # oracle runs do not depend on the weights

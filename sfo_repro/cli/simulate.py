@@ -39,24 +39,32 @@ def register(sub) -> None:
     p.add_argument("--perception", default="oracle", choices=["oracle", "estimated"],
                    help="segmentation and tracking: oracle = simulator ground truth (the paper's setting); "
                         "estimated = Euclidean clustering of the depth image, tracking, learned embedding")
+    p.add_argument("--persist-cache", action="store_true",
+                   help="the cache policy keeps its failure cache from one heap to the next (the paper notes it "
+                        "can); its trials then run in trial order in this process, whatever --workers")
     p.add_argument("--out", required=True, metavar="DIR", help="run directory (created; reused if it exists)")
     p.add_argument("--csv", default=None, metavar="FILE",
                    help="also export the selected policies' attempt log (trials < N) to FILE as CSV "
                         "(refuses to overwrite an existing file)")
+    p.add_argument("--no-heap-cache", action="store_true",
+                   help="generate every heap missing from --out instead of reusing (and filling) the heap cache "
+                        "shared by all runs under the project's cache folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from sfo_repro.experiments import heap_cache_dir
     from sfo_repro.metrics import compute_metrics
     from sfo_repro.runner import RunConfig, read_run, run_experiment
 
     if args.csv is not None and os.path.exists(args.csv):
         raise UserInputError(f"{args.csv} exists; choose another --csv file (nothing is overwritten)")
     config = RunConfig(env=args.env, seed=args.seed, radius=args.radius, min_radius=args.min_radius,
-                       perception=args.perception)
+                       perception=args.perception, persist_cache=args.persist_cache)
     summary = run_experiment(config, args.policy, args.trials, args.out, workers=args.workers,
-                             scheduler=args.scheduler, progress=not args.no_progress)
+                             scheduler=args.scheduler, progress=not args.no_progress,
+                             heap_cache=None if args.no_heap_cache else heap_cache_dir())
     df = read_run(summary.out_dir, args.policy, args.trials)
     if args.csv is not None:
         _export_csv(df, args.csv)
