@@ -6,8 +6,12 @@ file of ``paper_figures/`` (each artefact has exactly one producer).
 writes the executed copies to ``<out>/notebooks/`` and a ``MANIFEST.json``
 listing every artefact with its producing notebook.
 
+Notebooks run in the order of :data:`NOTEBOOKS`, which is also their file
+numbering: the claims notebook (08) runs last because it reads the runs of
+the others, 07's perception runs included.
+
 Scales: the full scale is the paper's (500 trials per policy and environment,
-100 per radius); ``quick`` is a smoke scale for CI that exercises every code
+100 per radius; 100 per cell for the perception runs); ``quick`` is a smoke scale for CI that exercises every code
 path in minutes.
 """
 
@@ -52,6 +56,8 @@ def _figure(stem: str) -> tuple[str, ...]:
 
 
 _QUICK_SIM = {"n_trials": 4, "workers": 2}
+#: Heaps per cell of the perception runs at quick scale (shared by 08 and 07).
+_QUICK_PERCEPTION_TRIALS = 1
 
 NOTEBOOKS: tuple[NotebookSpec, ...] = (
     NotebookSpec("table1", "01_table1_failure_taxonomy.ipynb", "Table I: failure taxonomy",
@@ -67,8 +73,15 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
     NotebookSpec("figures", "06_figures_1_to_4.ipynb", "Figures 1-4 as the simulation sees them",
                  _figure("fig1_failure_modes") + _figure("fig2_policy_masks") + _figure("fig3_egad_levels")
                  + _figure("fig4_physical_objects"), {}),
-    NotebookSpec("claims", "07_claims.ipynb", "The paper's claims, checked",
-                 ("claims.csv", "claims.md"), {**_QUICK_SIM, "radius_trials": 4, "n_resamples": 500}),
+    # before claims: 08 reads the perception runs 07 simulates (one cache), so it runs last (file numbering matches)
+    NotebookSpec("perception", "07_perception.ipynb", "Estimated perception: segmentation, embedding, policies",
+                 _table("perception_segmentation") + _table("perception_retrieval") + _table("perception_policies")
+                 + _table("perception_posp_deficit") + _table("perception_physical"),
+                 {"n_trials": _QUICK_PERCEPTION_TRIALS, "workers": 2, "segmentation_heaps": 1, "after_picks": 1,
+                  "retrieval_heaps": 3, "n_resamples": 500}),
+    NotebookSpec("claims", "08_claims.ipynb", "The paper's claims, checked",
+                 ("claims.csv", "claims.md"),
+                 {**_QUICK_SIM, "radius_trials": 4, "perception_trials": _QUICK_PERCEPTION_TRIALS, "n_resamples": 500}),
 )
 
 

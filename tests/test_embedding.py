@@ -150,6 +150,10 @@ def test_rendered_dataset_is_deterministic_and_split_by_object():
     for g in np.unique(a.labels):
         assert len(set(a.split[a.labels == g].tolist())) == 1
     assert 0 < a.segmentation["mean_iou"] <= 1
+    # the held-out objects are the dataset's split 2 (notebook 08 re-renders them)
+    held = E.held_out_objects(cfg, 1929)
+    assert len(held) == 3 and set(a.labels[a.split == 2].tolist()) <= set(held.tolist())
+    assert not set(a.labels[a.split != 2].tolist()) & set(held.tolist())
 
 
 def test_pinned_choices():
@@ -158,3 +162,45 @@ def test_pinned_choices():
     assert (c.k, c.max_false_match, c.n_objects, c.views_per_object, c.epochs, c.split) == (5, 0.02, 300, 8, 60, (0.1, 0.2))
     record = json.loads((E.weights_dir() / E.CONFIG_FILE).read_text())
     assert record["config"]["k"] == c.k and 0 < record["epsilon"] < 1
+
+
+def test_evaluate_top1_top5_hand_computed():
+    # 1-D embeddings: A at 0 and 0.3 with distractors between, B a close pair far away
+    x = [0.0, 0.1, 0.2, 0.4, 0.5, 0.65, 0.3, 5.0, 5.1]
+    labels = np.array([100, 1, 2, 3, 4, 5, 100, 200, 200])
+    emb = np.stack([x, np.zeros(len(x))], axis=1)
+    m = E.Matcher(np.ones((1, 2)), np.zeros(1), np.ones(1), 0.0, 0.5, 5)
+    out = E.evaluate(emb, labels, np.arange(len(x)), m)
+    # scored: the two A's (nearest is a distractor, but the other A is within 5) and the two B's (hit)
+    assert out["top1"] == pytest.approx(0.5) and out["top5"] == pytest.approx(1.0)
+
+
+def test_crop_segments_equals_one_crop_per_segment_bit_for_bit():
+    rng = np.random.default_rng(5)
+    s = E.EmbeddingSettings(crop_size=8, height_scale=0.01)
+    for _ in range(10):
+        H, W = rng.integers(3, 20, size=2)
+        height = rng.random((H, W)) * 0.05
+        height[rng.random((H, W)) < 0.1] = np.nan
+        labels = np.where(rng.random((H, W)) < 0.7, rng.integers(0, 6, size=(H, W)), -1)
+        labels[labels == 2] = -1  # ids with gaps
+        ids, crops = E.crop_segments(height, labels, s)
+        assert ids == sorted(int(i) for i in np.unique(labels) if i >= 0)
+        want = np.stack([E.crop_segment(height, labels, i, s) for i in ids]) if ids else np.zeros((0, 2, 8, 8), np.float32)
+        assert crops.dtype == np.float32 and np.array_equal(crops, want)
+    assert E.crop_segments(np.zeros((4, 4)), np.full((4, 4), -1), s)[1].shape == (0, 2, 8, 8)
+
+
+def test_fast_forward_equals_the_module_bit_for_bit():
+    import torch
+
+    emb = E.load_embedder()
+    assert E._fast_convs(emb.net) is not None  # the fast path is the one taken
+    obs = render([box_on_floor((0.06, 0.04, 0.03), (-0.05, 0.0), yaw=0.4), box_on_floor((0.04, 0.04, 0.05), (0.06, 0.03))])
+    _, crops = E.crop_segments(prepare(obs).height, segment_depth(obs), emb.settings)
+    rng = np.random.default_rng(0)
+    noise = rng.normal(size=(5,) + crops.shape[1:]).astype(np.float32)
+    for batch in (crops, crops[:1], noise, np.concatenate([crops, noise])):
+        with torch.no_grad():
+            want = emb.net(torch.from_numpy(batch)).numpy()
+        assert np.array_equal(emb.embed(batch), want)

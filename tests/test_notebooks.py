@@ -73,8 +73,39 @@ def test_claims_have_a_verdict_each(quick_run):
     c = pd.read_csv(out / "claims.csv")
     assert list(c.columns) == list(claims.CLAIM_COLUMNS)
     assert set(c["verdict"]) <= set(claims.VERDICTS)
-    assert len(c) >= 24 + 3 + 8 + 2 + 3 + 12 + 2 + 1
+    assert len(c) >= 24 + 3 + 8 + 2 + 3 + 12 + 2 + 1 + 3
     assert "| claim |" in (out / "claims.md").read_text()
+    perc = c[c["id"].str.endswith("posp-deficit-estimated")]
+    assert list(perc["id"]) == [f"VI-{e}-posp-deficit-estimated" for e in ("type", "placement", "both")]
+
+
+def test_perception_tables(quick_run):
+    from sfo_repro.report import perception
+
+    out, _ = quick_run
+    seg = pd.read_csv(out / "perception_segmentation.csv")
+    assert list(seg.columns) == list(perception.SEGMENTATION_COLUMNS)
+    assert set(seg["env"]) == set(perception.SEGMENTATION_ENVS) and seg["mean_iou"].between(0, 1).all()
+    ret = pd.read_csv(out / "perception_retrieval.csv")
+    fresh = ret[ret["source"].str.startswith("fresh")].iloc[0]
+    assert fresh["split"] == "held_out" and 0 <= fresh["top1"] <= fresh["top5"] <= 1
+    pol = pd.read_csv(out / "perception_policies.csv")
+    assert set(zip(pol["policy"], pol["perception"])) == {
+        ("markov", "oracle"), ("cluster", "oracle"), ("cluster", "estimated"), ("cache", "estimated")}
+    assert len(pol) == 4 * 4
+    deficit = pd.read_csv(out / "perception_posp_deficit.csv")
+    assert len(deficit) == 4 * 2 and set(deficit["answer"]) <= {"shrinks", "grows", "no detectable change", "undetermined"}
+    ranking = pd.read_csv(out / "perception_physical.csv")
+    assert sorted(ranking["policy"]) == sorted(perception.PHYSICAL_POLICIES) and list(ranking["rank"]) == [1, 2, 3, 4, 5]
+    assert (ranking["mpph"].diff().dropna() <= 0).all()
+
+
+def test_claims_runs_after_the_notebooks_it_reads():
+    order = [nb.name for nb in NOTEBOOKS]
+    assert order[-1] == "claims" and order.index("perception") < order.index("claims")
+    # and the file numbering says the same order, so a newcomer reads them in it
+    files = [nb.file for nb in NOTEBOOKS]
+    assert files == sorted(files)
 
 
 def test_figures_are_pngs_of_sane_size(quick_run):

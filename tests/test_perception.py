@@ -205,3 +205,75 @@ def test_pinned_choices():
     t = T()
     assert (t.position_scale, t.embedding_scale, t.gate_distance, t.gate_cost, t.max_missed) == (0.02, 0.5, 0.05, 4.0, 2)
     assert t.size_scale == pytest.approx(np.log(1.5))
+
+
+def test_sfo_environments_share_their_heaps_so_both_stands_for_them():
+    """Notebook 08 scores segmentation on ``both``'s heaps for type and
+    placement too: heap i has the same objects and settled poses in all three
+    (the coding changes only hidden outcomes)."""
+    from sfo_repro.objects.sets import load_object_set
+    from sfo_repro.report.perception import SEGMENTATION_ENVS
+    from sfo_repro.runner import RunConfig, make_heap
+    from sfo_repro.sim import Simulator
+
+    assert SEGMENTATION_ENVS == ("both", "egad", "physical")
+    objects = load_object_set("sfo")
+    with Simulator() as sim:
+        heaps = [make_heap(sim, RunConfig(env, seed=0), 0, objects) for env in ("type", "placement", "both")]
+    for h in heaps[1:]:
+        assert h.object_ids == heaps[0].object_ids
+        assert np.array_equal(np.asarray(h.poses[0][0]), np.asarray(heaps[0].poses[0][0]))
+        assert all(np.allclose(np.asarray(a[0]), np.asarray(b[0])) for a, b in zip(h.poses, heaps[0].poses))
+
+
+def _absorb_whole_image(labels, points, object_mask, passes):
+    """The specification of fragment absorption: whole-image passes (the
+    original implementation, kept here to pin the fast one to it)."""
+    labels = labels.copy()
+    H, W = labels.shape
+    for _ in range(passes):
+        todo = object_mask & (labels < 0)
+        if not todo.any():
+            break
+        best_d = np.full((H, W), np.inf)
+        best_l = np.full((H, W), -1, np.int64)
+        for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            nl = np.full((H, W), -1, np.int64)
+            npt = np.full((H, W, 3), np.nan)
+            src = np.s_[max(dr, 0):H + min(dr, 0), max(dc, 0):W + min(dc, 0)]
+            dst = np.s_[max(-dr, 0):H + min(-dr, 0), max(-dc, 0):W + min(-dc, 0)]
+            nl[dst] = labels[src]
+            npt[dst] = points[src]
+            with np.errstate(invalid="ignore"):
+                d = np.sqrt(np.sum((points - npt) ** 2, axis=-1))
+            better = todo & (nl >= 0) & (d < best_d)
+            best_d[better] = d[better]
+            best_l[better] = nl[better]
+        grow = todo & (best_l >= 0)
+        if not grow.any():
+            break
+        labels[grow] = best_l[grow]
+    return labels
+
+
+def test_fragment_absorption_equals_whole_image_passes():
+    from sfo_repro.perception.estimated import _absorb_fragments
+
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        H, W = rng.integers(1, 14, size=2)
+        # coarse integer coordinates make equal distances (ties by direction order) common
+        points = rng.integers(0, 3, size=(H, W, 3)).astype(np.float64) * 0.002
+        points[rng.random((H, W)) < 0.1] = np.nan
+        mask = rng.random((H, W)) < 0.8
+        labels = np.where(mask & (rng.random((H, W)) < 0.4), rng.integers(0, 4, size=(H, W)), -1)
+        for passes in (0, 1, 3, 10):
+            assert np.array_equal(_absorb_fragments(labels, points, mask, passes),
+                                  _absorb_whole_image(labels, points, mask, passes)), (trial, passes)
+
+
+def test_segmentation_of_a_rendered_heap_equals_whole_image_absorption():
+    scene = prepare(render(SEPARATED + [box_on_floor((0.03, 0.03, 0.06), (-0.1, -0.08), yaw=0.8)]))
+    raw = cluster_points(scene.points, scene.object, SegmentationSettings(absorb_passes=0))
+    fast = cluster_points(scene.points, scene.object)
+    assert np.array_equal(fast, _absorb_whole_image(raw, scene.points, scene.object, SegmentationSettings().absorb_passes))

@@ -409,3 +409,79 @@ def test_fig5_figure_draws_paper_markers():
     assert len(axes) == 3
     offsets = axes[2].collections[-1].get_offsets()  # the paper's MPPH diamonds
     assert np.allclose(np.asarray(offsets)[:, 1], [81.4, 168.3])
+
+
+# ---------------------------------------------------------------- perception (notebook 08)
+
+
+def _perception_log(n_objects=2):
+    """Hand-built oracle/estimated log: per heap, markov (oracle) picks 2/2,
+    cluster (oracle) 1/2, cluster (estimated) 2/2, cache (estimated) 1/2."""
+    from sfo_repro.report import perception
+
+    parts = []
+    for (policy, perc), seqs in {("markov", "oracle"): ["11", "011"], ("cluster", "oracle"): ["10", "0"],
+                                 ("cluster", "estimated"): ["11", "0011"], ("cache", "estimated"): ["01", "0"]}.items():
+        for env in ("type", "placement"):
+            parts.append(hand_log({policy: seqs}, env=env, n_objects=n_objects).assign(perception=perc))
+    return pd.concat(parts, ignore_index=True), perception
+
+
+def test_posp_deficit_hand_computed_and_paired():
+    log, perception = _perception_log()
+    t = perception.posp_deficit(log, rng(0), n_resamples=500).set_index(["env", "policy"])
+    assert list(t.reset_index().columns) == list(perception.DEFICIT_COLUMNS)
+    r = t.loc[("type", "cluster")]
+    # POSP per heap: markov (1, 1), cluster oracle (1/2, 0), cluster estimated (1, 1)
+    assert r["deficit_oracle"] == pytest.approx(-0.75) and r["deficit_estimated"] == pytest.approx(0.0)
+    assert r["change"] == pytest.approx(0.75) and r["change_low"] <= 0.75 <= r["change_high"]
+    assert r["change_low"] > 0 and r["answer"] == "shrinks"  # both heaps gain: every paired resample is > 0
+    assert r["paper_deficit"] == pytest.approx(paper.table_ii("type", "cluster")["posp"]
+                                               - paper.table_ii("type", "markov")["posp"])
+    c = t.loc[("placement", "cache")]  # cache estimated (1/2, 0) = cluster oracle: no change
+    assert c["change"] == 0 and c["answer"] == "no detectable change"
+
+
+def test_perception_claim_rows_follow_the_deficit_change():
+    log, perception = _perception_log()
+    rows = claims.perception_claims(log, rng(0), n_resamples=500)
+    assert [r["id"] for r in rows] == ["VI-type-posp-deficit-estimated", "VI-placement-posp-deficit-estimated"]
+    assert all(r["verdict"] == "reproduced" and r["ours"] == pytest.approx(0.75) for r in rows)
+    table = claims.build_claims(None, None, None, rng(0), perception_log=log, n_resamples=500)
+    assert list(table.columns) == list(claims.CLAIM_COLUMNS) and len(table) == 2
+
+
+def test_segmentation_table_is_a_ratio_of_sums():
+    from sfo_repro.report import perception
+
+    views = pd.DataFrame([dict(env="both", heap=0, picks=0, n_objects=4, n_segments=5, iou_sum=3.0, n_over=1, n_under=0),
+                          dict(env="both", heap=1, picks=0, n_objects=6, n_segments=5, iou_sum=3.0, n_over=0, n_under=2),
+                          dict(env="both", heap=0, picks=3, n_objects=1, n_segments=1, iou_sum=1.0, n_over=0, n_under=0)])
+    t = perception.segmentation_table(views, rng(0), n_resamples=500)
+    assert list(t["stage"]) == ["fresh heap", "after picks"] and list(t.columns) == list(perception.SEGMENTATION_COLUMNS)
+    fresh = t.iloc[0]
+    assert fresh["mean_iou"] == pytest.approx(6 / 10) and fresh["over_rate"] == pytest.approx(1 / 10)
+    assert fresh["under_rate"] == pytest.approx(2 / 10) and fresh["segments_per_object"] == pytest.approx(1.0)
+    assert fresh["mean_iou_low"] <= 0.6 <= fresh["mean_iou_high"]
+    assert t.iloc[1]["mean_iou"] == 1.0 and t.iloc[1]["n_heaps"] == 1
+
+
+def test_chance_top1_hand_computed():
+    from sfo_repro.report.perception import chance_top1
+
+    # objects 7, 7, 7, 8, 9: the three 7s each have 2 of 4 others; 8 and 9 have none (left out)
+    assert chance_top1(np.array([7, 7, 7, 8, 9])) == pytest.approx(0.5)
+    assert math.isnan(chance_top1(np.array([1, 2])))
+
+
+def test_physical_ranking_orders_by_mpph_beside_fig5():
+    from sfo_repro.report import perception
+
+    log = hand_log({"markov": ["0011", "0001"], "swap": ["11", "11"], "circle": ["011", "101"]}, env="physical")
+    r = perception.physical_ranking(log, rng(0), n_resamples=500)
+    assert list(r["policy"]) == ["swap", "circle", "markov"] and list(r["rank"]) == [1, 2, 3]
+    assert list(r["rank_paper"]) == [1, 2, 5]
+    assert r["mpph_paper"].iloc[0] == pytest.approx(paper.fig5("swap")["mpph"])
+    # swap - circle on both heaps: 2 picks in 2 vs 3 attempts -> gap > 0 on every resample
+    assert r["gap_low"].iloc[0] > 0 and math.isnan(r["gap_to_next"].iloc[-1])
+    assert perception.ranking_summary(r).startswith("ours (estimated perception): swap > circle")

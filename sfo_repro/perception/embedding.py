@@ -173,11 +173,41 @@ def crop_segment(height: np.ndarray, labels: np.ndarray, segment: int,
 
 def crop_segments(height: np.ndarray, labels: np.ndarray,
                   settings: EmbeddingSettings = EmbeddingSettings()) -> tuple[list[int], np.ndarray]:
-    """Crops of every segment: (ids ascending, (n, 2, S, S) float32)."""
-    ids = [int(i) for i in np.unique(labels) if i >= 0]
+    """Crops of every segment: (ids ascending, (n, 2, S, S) float32).
+
+    Equal, bit for bit, to stacking :func:`crop_segment` over the ids, in
+    one pass over the image: centres from integer row / column sums (exact
+    in float64), each segment's mean height from its pixels in raster order
+    (the same pairwise sum as ``height[mask].mean()``), then per-segment
+    work only inside its S x S window.
+    """
     S = settings.crop_size
-    crops = np.stack([crop_segment(height, labels, i, settings) for i in ids]) if ids else np.zeros((0, 2, S, S), np.float32)
-    return ids, crops
+    labels = np.asarray(labels)
+    on = labels >= 0
+    if not on.any():
+        return [], np.zeros((0, 2, S, S), np.float32)
+    rows, cols = np.nonzero(on)
+    lab = labels[on]
+    height = np.asarray(height, np.float64)
+    order = np.argsort(lab, kind="stable")  # segment by segment, raster order within each
+    seg_ids, starts, counts = np.unique(lab[order], return_index=True, return_counts=True)
+    n_lab = int(seg_ids[-1]) + 1
+    row_sum = np.bincount(lab, weights=rows, minlength=n_lab)
+    col_sum = np.bincount(lab, weights=cols, minlength=n_lab)
+    h_sorted = np.nan_to_num(height[on][order], nan=0.0)
+    H, W = labels.shape
+    crops = np.zeros((len(seg_ids), 2, S, S), np.float32)
+    for k, (seg, start, n) in enumerate(zip(seg_ids.tolist(), starts.tolist(), counts.tolist())):
+        r0 = int(round(row_sum[seg] / n)) - S // 2
+        c0 = int(round(col_sum[seg] / n)) - S // 2
+        rs, re = max(r0, 0), min(r0 + S, H)
+        cs, ce = max(c0, 0), min(c0 + S, W)
+        m = labels[rs:re, cs:ce] == seg
+        h = np.nan_to_num(height[rs:re, cs:ce], nan=0.0)
+        mean = float(h_sorted[start:start + n].mean())
+        crops[k, 0, rs - r0:re - r0, cs - c0:ce - c0] = m
+        crops[k, 1, rs - r0:re - r0, cs - c0:ce - c0] = np.where(m, (h - mean) / settings.height_scale, 0.0)
+    return [int(i) for i in seg_ids], crops
 
 
 # ------------------------------------------------------------------- network
@@ -278,6 +308,49 @@ class Matcher:
         return out
 
 
+def _max_pool_2(x):
+    """``max_pool2d(x, 2)`` as the maximum of the four strided sub-grids:
+    the same values (a maximum is exact), about 3x faster on CPU for the
+    small batches of one view."""
+    import torch
+
+    H, W = x.shape[2] // 2 * 2, x.shape[3] // 2 * 2
+    return torch.maximum(torch.maximum(x[:, :, 0:H:2, 0:W:2], x[:, :, 0:H:2, 1:W:2]),
+                         torch.maximum(x[:, :, 1:H:2, 0:W:2], x[:, :, 1:H:2, 1:W:2]))
+
+
+def _fast_convs(net) -> list | None:
+    """The convolutions of ``net`` when its features are (Conv2d, ReLU,
+    MaxPool2d(2)) stages, as :func:`build_network` makes them; else None."""
+    from torch import nn
+
+    layers = list(net.features)
+    stages = [layers[i:i + 3] for i in range(0, len(layers), 3)]
+    if len(layers) % 3 or not all(
+            isinstance(c, nn.Conv2d) and isinstance(r, nn.ReLU) and isinstance(m, nn.MaxPool2d)
+            and m.kernel_size in (2, (2, 2)) and m.stride in (2, (2, 2)) and m.padding in (0, (0, 0))
+            and m.dilation in (1, (1, 1)) and not m.ceil_mode
+            for c, r, m in stages):
+        return None
+    return [c for c, _, _ in stages]
+
+
+def _forward(net, x):
+    """``net(x)`` for :func:`build_network`'s embedding net, bit for bit, in
+    less time: each stage pools before its ReLU (ReLU is monotone, so
+    ``relu(max(.)) == max(relu(.))`` exactly) with :func:`_max_pool_2`.
+    Falls back to ``net(x)`` for any other layer layout."""
+    import torch
+    from torch import nn
+
+    convs = _fast_convs(net)
+    if convs is None:
+        return net(x)
+    for conv in convs:
+        x = torch.relu_(_max_pool_2(conv(x)).contiguous())
+    return nn.functional.normalize(net.project(x.mean(dim=(2, 3))), dim=1)
+
+
 class Embedder:
     """The trained embedding network (torch, CPU, eval mode)."""
 
@@ -292,8 +365,8 @@ class Embedder:
         crops = np.asarray(crops, np.float32)
         if len(crops) == 0:
             return np.zeros((0, self.settings.embedding_dim), np.float32)
-        with torch.no_grad():
-            return self.net(torch.from_numpy(crops)).numpy().astype(np.float32)
+        with torch.inference_mode():
+            return _forward(self.net, torch.from_numpy(crops)).numpy().astype(np.float32)
 
     def embed_segments(self, height: np.ndarray, labels: np.ndarray) -> dict[int, np.ndarray]:
         """Segment id -> (D,) embedding, for every segment of ``labels``."""
@@ -429,10 +502,39 @@ def label_segments(labels: np.ndarray, truth: np.ndarray, min_iou: float) -> tup
     return out, {"ious": best, "over": over, "under": under, "n_objects": len(gt_ids), "n_segments": len(seg_ids)}
 
 
-def render_dataset(config: TrainConfig, progress: bool = True) -> CropDataset:
-    """Render heaps with the simulator and cut labelled crops (one process).
+def split_objects(config: TrainConfig, n_available: int, rng: np.random.Generator) -> tuple[np.ndarray, dict[int, int]]:
+    """The object pool of ``config`` and its split, drawn from ``rng``
+    (:func:`render_dataset` passes ``default_rng(config.seed)`` and goes on
+    drawing heaps from it).
 
-    Deterministic for ``config.seed``. Takes about 0.3 s per heap.
+    Returns (pool (n_objects,) int object set indices, object -> split code:
+    1 validation, 2 held-out; absent = train).
+    """
+    pool = rng.choice(n_available, size=config.n_objects, replace=False)
+    order = rng.permutation(config.n_objects)
+    n_val = int(round(config.split[0] * config.n_objects))
+    n_test = int(round(config.split[1] * config.n_objects))
+    split_of = {int(pool[i]): 1 for i in order[:n_val]}
+    split_of.update({int(pool[i]): 2 for i in order[n_val:n_val + n_test]})
+    return pool, split_of
+
+
+def held_out_objects(config: TrainConfig, n_available: int) -> np.ndarray:
+    """The held-out objects of ``config`` (sorted object set indices): never
+    trained on nor used to choose epsilon."""
+    _, split_of = split_objects(config, n_available, np.random.default_rng(config.seed))
+    return np.array(sorted(g for g, c in split_of.items() if c == 2), np.int64)
+
+
+def render_crops(pool: np.ndarray, n_heaps: int, rng: np.random.Generator, config: TrainConfig,
+                 progress: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
+    """Render ``n_heaps`` ``plain`` heaps of objects drawn from ``pool`` (sfo
+    set indices) and cut the crops of the estimated segments that
+    :func:`label_segments` labels (IoU >= ``config.min_label_iou``).
+
+    Returns (crops (n, 2, S, S) float32, labels (n,) object ids, heaps (n,)
+    heap index, per-heap :func:`label_segments` stats). A heap that cannot
+    be placed is skipped. One process, about 0.3 s per heap.
     """
     from tqdm.auto import tqdm
 
@@ -443,16 +545,8 @@ def render_dataset(config: TrainConfig, progress: bool = True) -> CropDataset:
     from sfo_repro.planner import prepare
     from sfo_repro.sim import Simulator, generate_heap
 
-    rng = np.random.default_rng(config.seed)
     object_set = load_object_set("sfo", progress=progress)
     env = get_env("plain")
-    pool = rng.choice(len(object_set.objects), size=config.n_objects, replace=False)
-    order = rng.permutation(config.n_objects)
-    n_val = int(round(config.split[0] * config.n_objects))
-    n_test = int(round(config.split[1] * config.n_objects))
-    split_of = {int(pool[i]): 1 for i in order[:n_val]}
-    split_of.update({int(pool[i]): 2 for i in order[n_val:n_val + n_test]})
-    n_heaps = math.ceil(config.n_objects * config.views_per_object / HEAP_SIZE)
     crops, labels, heaps, seg_stats = [], [], [], []
     with Simulator() as sim:
         for h in tqdm(range(n_heaps), desc="rendering heaps", unit="heap", disable=not progress):
@@ -471,7 +565,23 @@ def render_dataset(config: TrainConfig, progress: bool = True) -> CropDataset:
                 crops.append(crop_segment(scene.height, seg, s, config.settings))
                 labels.append(g)
                 heaps.append(h)
-    labels_arr = np.asarray(labels, np.int64)
+    S = config.settings.crop_size
+    return (np.stack(crops) if crops else np.zeros((0, 2, S, S), np.float32), np.asarray(labels, np.int64),
+            np.asarray(heaps, np.int64), seg_stats)
+
+
+def render_dataset(config: TrainConfig, progress: bool = True) -> CropDataset:
+    """Render heaps with the simulator and cut labelled crops (one process).
+
+    Deterministic for ``config.seed``. Takes about 0.3 s per heap.
+    """
+    from sfo_repro.environments import HEAP_SIZE
+    from sfo_repro.objects.sets import load_object_set
+
+    rng = np.random.default_rng(config.seed)
+    pool, split_of = split_objects(config, len(load_object_set("sfo", progress=progress).objects), rng)
+    n_heaps = math.ceil(config.n_objects * config.views_per_object / HEAP_SIZE)
+    crops, labels_arr, heaps, seg_stats = render_crops(pool, n_heaps, rng, config, progress)
     split = np.array([split_of.get(int(g), 0) for g in labels_arr], np.int8)
     ious = np.concatenate([s["ious"] for s in seg_stats]) if seg_stats else np.zeros(0)
     n_obj = sum(s["n_objects"] for s in seg_stats)
@@ -481,13 +591,9 @@ def render_dataset(config: TrainConfig, progress: bool = True) -> CropDataset:
         "over_segmentation_rate": sum(s["over"] for s in seg_stats) / max(n_obj, 1),
         "under_segmentation_rate": sum(s["under"] for s in seg_stats) / max(sum(s["n_segments"] for s in seg_stats), 1),
         "segments_per_heap": sum(s["n_segments"] for s in seg_stats) / max(len(seg_stats), 1),
-        "labelled_fraction": len(labels) / max(sum(s["n_segments"] for s in seg_stats), 1),
+        "labelled_fraction": len(labels_arr) / max(sum(s["n_segments"] for s in seg_stats), 1),
     }
-    S = config.settings.crop_size
-    return CropDataset(
-        crops=np.stack(crops) if crops else np.zeros((0, 2, S, S), np.float32), labels=labels_arr,
-        heaps=np.asarray(heaps, np.int64), split=split, segmentation=summary,
-    )
+    return CropDataset(crops=crops, labels=labels_arr, heaps=heaps, split=split, segmentation=summary)
 
 
 # ----------------------------------------------------------------- training
@@ -531,8 +637,9 @@ def _pairs(emb: np.ndarray, labels: np.ndarray, heaps: np.ndarray, matcher: Matc
 def evaluate(emb: np.ndarray, labels: np.ndarray, heaps: np.ndarray, matcher: Matcher) -> dict:
     """Retrieval and pair metrics on one split.
 
-    top1 : fraction of crops (whose object has another crop) whose nearest
-        other crop (Euclidean in embedding space) shows the same object.
+    top1, top5 : fraction of crops (whose object has another crop) whose
+        nearest other crop / one of whose 5 nearest other crops (Euclidean
+        in embedding space, ties by index) shows the same object.
     auc : :func:`pair_auc` of the learned distance over cross-heap pairs.
     true_match_rate, false_match_rate : at ``matcher.epsilon``.
     """
@@ -542,10 +649,13 @@ def evaluate(emb: np.ndarray, labels: np.ndarray, heaps: np.ndarray, matcher: Ma
     has_pos = np.array([(labels == labels[i]).sum() > 1 for i in range(len(labels))])
     nn_idx = np.argmin(d2, axis=1)
     top1 = float(np.mean(labels[nn_idx][has_pos] == labels[has_pos])) if has_pos.any() else float("nan")
+    near5 = np.argsort(d2, axis=1, kind="stable")[:, :5]
+    hit5 = np.any(labels[near5] == labels[:, None], axis=1)
+    top5 = float(np.mean(hit5[has_pos])) if has_pos.any() else float("nan")
     d, same = _pairs(emb, labels, heaps, matcher)
     return {
         "n_crops": int(len(labels)), "n_objects": int(len(np.unique(labels))), "top1": top1,
-        "auc": pair_auc(d, same),
+        "top5": top5, "auc": pair_auc(d, same),
         "true_match_rate": float(np.mean(d[same] < matcher.epsilon)) if same.any() else float("nan"),
         "false_match_rate": float(np.mean(d[~same] < matcher.epsilon)) if (~same).any() else float("nan"),
     }

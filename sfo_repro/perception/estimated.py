@@ -133,32 +133,32 @@ def cluster_points(points: np.ndarray, object_mask: np.ndarray,
     Returns (H, W) int64 labels as :func:`segment_depth`.
     """
     H, W = object_mask.shape
-    idx = np.arange(H * W).reshape(H, W)
+    labels = np.full((H, W), -1, np.int64)
+    if not object_mask.any():
+        return labels
+    # graph nodes: the object pixels only, numbered in raster order
+    n = int(object_mask.sum())
+    node = np.full((H, W), -1, np.int64)
+    node[object_mask] = np.arange(n)
     d2 = settings.neighbour_distance ** 2
     rows, cols = [], []
     for first, second in ((np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])):  # right, lower
-        a, b, pa, pb = idx[first], idx[second], points[first], points[second]
         both = object_mask[first] & object_mask[second]
         with np.errstate(invalid="ignore"):
-            near = both & (np.sum((pa - pb) ** 2, axis=-1) < d2)
-        rows.append(a[near])
-        cols.append(b[near])
+            near = np.sum((points[first][both] - points[second][both]) ** 2, axis=-1) < d2
+        rows.append(node[first][both][near])
+        cols.append(node[second][both][near])
     r = np.concatenate(rows)
     c = np.concatenate(cols)
-    graph = sparse.coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(H * W, H * W))
+    graph = sparse.csr_matrix((np.ones(len(r), np.int8), (r, c)), shape=(n, n))
     _, comp = connected_components(graph, directed=False)
-    comp = comp.reshape(H, W)
-    labels = np.full((H, W), -1, np.int64)
-    on = object_mask
-    if not on.any():
-        return labels
-    ids, first, counts = np.unique(comp[on], return_index=True, return_counts=True)
+    ids, first, counts = np.unique(comp, return_index=True, return_counts=True)
     keep = counts >= settings.min_pixels
-    # raster order of first pixels: comp[on] is already in raster order
+    # raster order of first pixels: nodes are in raster order
     order = np.argsort(first[keep], kind="stable")
     new = np.full(comp.max() + 1, -1, np.int64)
     new[ids[keep][order]] = np.arange(int(keep.sum()))
-    labels[on] = new[comp[on]]
+    labels[object_mask] = new[comp]
     return _absorb_fragments(labels, points, object_mask, settings.absorb_passes)
 
 
@@ -168,29 +168,31 @@ def _absorb_fragments(labels: np.ndarray, points: np.ndarray, object_mask: np.nd
     mostly the steep sides of objects seen obliquely, whose pixels lie
     centimetres apart vertically and so fail the neighbour test."""
     labels = labels.copy()
+    points = np.asarray(points, np.float64)
     H, W = labels.shape
     for _ in range(passes):
-        todo = object_mask & (labels < 0)
-        if not todo.any():
+        # only the pixels still to label: the same distances, ties and
+        # direction order as a whole-image pass, on a few hundred pixels
+        r, c = np.nonzero(object_mask & (labels < 0))
+        if r.size == 0:
             break
-        best_d = np.full((H, W), np.inf)
-        best_l = np.full((H, W), -1, np.int64)
+        p = points[r, c]
+        best_d = np.full(r.size, np.inf)
+        best_l = np.full(r.size, -1, np.int64)
         for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-            nl = np.full((H, W), -1, np.int64)
-            npt = np.full((H, W, 3), np.nan)
-            src = np.s_[max(dr, 0):H + min(dr, 0), max(dc, 0):W + min(dc, 0)]
-            dst = np.s_[max(-dr, 0):H + min(-dr, 0), max(-dc, 0):W + min(-dc, 0)]
-            nl[dst] = labels[src]
-            npt[dst] = points[src]
+            nr, nc = r + dr, c + dc
+            inside = (nr >= 0) & (nr < H) & (nc >= 0) & (nc < W)
+            nr, nc = np.where(inside, nr, 0), np.where(inside, nc, 0)
+            nl = np.where(inside, labels[nr, nc], -1)
             with np.errstate(invalid="ignore"):
-                d = np.sqrt(np.sum((points - npt) ** 2, axis=-1))
-            better = todo & (nl >= 0) & (d < best_d)
+                d = np.sqrt(np.sum((p - points[nr, nc]) ** 2, axis=-1))
+            better = (nl >= 0) & (d < best_d)
             best_d[better] = d[better]
             best_l[better] = nl[better]
-        grow = todo & (best_l >= 0)
+        grow = best_l >= 0
         if not grow.any():
             break
-        labels[grow] = best_l[grow]
+        labels[r[grow], c[grow]] = best_l[grow]
     return labels
 
 

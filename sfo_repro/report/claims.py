@@ -25,6 +25,11 @@ by a rule fixed before looking at the data (:func:`verdict`):
     on the other policy's side -> not reproduced; else inconclusive. The row
     reports the closest competitor.
 
+The perception rows (:func:`perception_claims`, notebook ``07_perception``)
+use ``beats`` (+) on the change of cluster's POSP deficit vs Markov under
+estimated (depth-only) perception: POSP(cluster, estimated) -
+POSP(cluster, oracle), paired on shared heaps.
+
 An undefined interval (NaN) is inconclusive. A claim that does not
 reproduce is a finding: nothing here is tuned to make a claim hold.
 """
@@ -266,18 +271,47 @@ def physical_claims(physical_log: pd.DataFrame, rng: np.random.Generator, *, dat
     return rows
 
 
+def perception_claims(perception_log: pd.DataFrame, rng: np.random.Generator, *,
+                      n_resamples: int = STATS_SETTINGS.n_resamples, settings: ClaimSettings = SETTINGS) -> list[dict]:
+    """Sec. VI-B's prediction, per SFO environment: cluster's POSP deficit vs
+    Markov "is not an issue ... where segmentation techniques are not as
+    exact". Quantity: the change of the deficit under estimated perception,
+    POSP(cluster, estimated) - POSP(cluster, oracle) on shared heaps
+    (:func:`sfo_repro.report.perception.posp_deficit`); ``beats`` with
+    direction +1 (the deficit shrinks when the change is above 0). The
+    paper value is its own (oracle) deficit cluster - Markov."""
+    from sfo_repro.report.perception import posp_deficit
+
+    table = posp_deficit(perception_log[perception_log["env"].isin(settings.sfo_envs)], rng, policies=("cluster",),
+                         n_resamples=n_resamples)
+    rows = []
+    for r in table.itertuples(index=False):
+        rows.append(_row(f"VI-{r.env}-posp-deficit-estimated",
+                         f"{r.env}: cluster's POSP deficit vs Markov shrinks under estimated (depth-only) perception",
+                         r.paper_deficit, r.change, r.change_low, r.change_high,
+                         verdict("beats", r.change_low, r.change_high, direction=1), "beats",
+                         "change of the POSP deficit: POSP cluster (estimated) - cluster (oracle); "
+                         f"deficit vs markov (oracle) {r.deficit_oracle:+.3f} -> {r.deficit_estimated:+.3f}",
+                         f"simulation, paired on shared heaps (n = {r.n_pairs})"))
+    return rows
+
+
 def build_claims(sim_log: pd.DataFrame | None, correlation: pd.DataFrame | None, physical_log: pd.DataFrame | None,
                  rng: np.random.Generator, *, physical_label: str = "physical logs", t_pick_s: float = 12.0,
-                 n_resamples: int = STATS_SETTINGS.n_resamples, settings: ClaimSettings = SETTINGS) -> pd.DataFrame:
+                 n_resamples: int = STATS_SETTINGS.n_resamples, settings: ClaimSettings = SETTINGS,
+                 perception_log: pd.DataFrame | None = None) -> pd.DataFrame:
     """Every claim with its verdict: :data:`CLAIM_COLUMNS`.
 
     sim_log : Table II runs (4 envs x markov, cluster, circle, swap).
     correlation : :func:`sfo_repro.report.tables.table3_correlation` output.
     physical_log : physical attempt logs; ``physical_label`` says which
         files (and that the example is SIMULATED, when it is).
+    perception_log : :func:`sfo_repro.report.perception.table2_perception_runs`
+        output (oracle and estimated perception on shared heaps).
     """
     rng = as_generator(rng)
     g_sim, g_phys = rng.spawn(2)
+    g_perc = rng.spawn(1)[0]
     rows = []
     if sim_log is not None:
         rows += simulation_claims(sim_log, g_sim, n_resamples=n_resamples, settings=settings)
@@ -286,6 +320,8 @@ def build_claims(sim_log: pd.DataFrame | None, correlation: pd.DataFrame | None,
     if physical_log is not None:
         rows += physical_claims(physical_log, g_phys, data_label=physical_label, t_pick_s=t_pick_s,
                                 n_resamples=n_resamples, settings=settings)
+    if perception_log is not None:
+        rows += perception_claims(perception_log, g_perc, n_resamples=n_resamples, settings=settings)
     if not rows:
         raise UserInputError("no evidence given for any claim")
     return pd.DataFrame(rows, columns=list(CLAIM_COLUMNS))
