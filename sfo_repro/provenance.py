@@ -27,11 +27,15 @@ _PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "
 
 
 def git_commit() -> dict:
-    """{"commit": sha or None, "dirty": bool or None} of the repository."""
+    """{"commit": sha or None, "dirty": bool or None} of the repository.
+
+    ``dirty`` says whether tracked files other than ``paper_figures/`` differ
+    from the commit: a reproduction rewrites the committed artefacts as it
+    goes, and that must not make the code that produced them look modified."""
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
-                               capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)paper_figures"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
         if sha.returncode != 0:
             return {"commit": None, "dirty": None}
         return {"commit": sha.stdout.strip(), "dirty": bool(dirty.stdout.strip())}

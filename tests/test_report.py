@@ -485,3 +485,25 @@ def test_physical_ranking_orders_by_mpph_beside_fig5():
     # swap - circle on both heaps: 2 picks in 2 vs 3 attempts -> gap > 0 on every resample
     assert r["gap_low"].iloc[0] > 0 and math.isnan(r["gap_to_next"].iloc[-1])
     assert perception.ranking_summary(r).startswith("ours (estimated perception): swap > circle")
+
+
+def test_provenance_dirty_ignores_the_artefacts_a_reproduction_rewrites(tmp_path, monkeypatch):
+    import subprocess
+
+    from sfo_repro import provenance
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "paper_figures").mkdir()
+    (tmp_path / "paper_figures" / "table.csv").write_text("a\n1\n")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "init")
+    monkeypatch.setattr(provenance, "REPO_ROOT", tmp_path)
+    assert provenance.git_commit()["dirty"] is False
+    (tmp_path / "paper_figures" / "table.csv").write_text("a\n2\n")  # a reproduction rewrote it
+    assert provenance.git_commit()["dirty"] is False
+    (tmp_path / "code.py").write_text("x = 2\n")  # the code changed: that is dirty
+    assert provenance.git_commit()["dirty"] is True
