@@ -1,6 +1,7 @@
 """The learned embedding: crops, metrics, deterministic training, the shipped
 weights, and the command's refusal to overwrite."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -204,3 +205,14 @@ def test_fast_forward_equals_the_module_bit_for_bit():
         with torch.no_grad():
             want = emb.net(torch.from_numpy(batch)).numpy()
         assert np.array_equal(emb.embed(batch), want)
+
+
+def test_train_config_reads_back_from_the_shipped_record():
+    # the held-out objects of the shipped weights are found again from this config
+    c = E.load_train_config()
+    record = json.loads((E.weights_dir() / E.CONFIG_FILE).read_text())
+    assert isinstance(c.split, tuple) and isinstance(c.settings.channels, tuple)
+    assert dataclasses.asdict(c) == {**dataclasses.asdict(E.TrainConfig()), **{
+        k: (tuple(v) if isinstance(v, list) else v) for k, v in record["config"].items() if k != "settings"},
+        "settings": dataclasses.asdict(c.settings)}
+    assert dataclasses.asdict(c.settings)["channels"] == tuple(record["config"]["settings"]["channels"])

@@ -399,6 +399,18 @@ def _settings_from(record: dict) -> EmbeddingSettings:
     return EmbeddingSettings(**s)
 
 
+def load_train_config(directory: Path | None = None) -> TrainConfig:
+    """The :class:`TrainConfig` the shipped (or ``directory``'s) weights were
+    trained with, read back from ``embedding.json`` (lists become tuples), so
+    that their held-out objects can be found again."""
+    from dataclasses import replace
+
+    directory = weights_dir() if directory is None else Path(directory)
+    record = json.loads((directory / CONFIG_FILE).read_text())
+    fields = {k: (tuple(v) if isinstance(v, list) else v) for k, v in record["config"].items() if k != "settings"}
+    return replace(TrainConfig(), **fields, settings=_settings_from(record))
+
+
 def load_matcher(directory: Path | None = None) -> Matcher:
     """The shipped (or ``directory``'s) Siamese head and epsilon, k; numpy only."""
     directory = weights_dir() if directory is None else Path(directory)

@@ -80,9 +80,13 @@ PHYSICAL_POLICIES = ("markov", "cluster", "cache", "circle", "swap")
 PICK_STREAM = "perception-eval"
 
 
+#: Joins policy and perception into one metrics name (:func:`label`).
+LABEL_SEPARATOR = "/"
+
+
 def label(policy: str, perception: str) -> str:
     """``cluster/estimated``: one name per (policy, perception) for the metrics."""
-    return f"{policy}/{perception}"
+    return f"{policy}{LABEL_SEPARATOR}{perception}"
 
 
 # ---------------------------------------------------------------------------
@@ -197,16 +201,12 @@ def retrieval_table(n_heaps: int, *, seed: int = 0, progress: bool = False) -> p
     (:data:`RETRIEVAL_COLUMNS`; the training record has no top-5 and no
     chance level)."""
     import json
-    from dataclasses import replace
 
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import embedding as E
 
     record = json.loads((E.weights_dir() / E.CONFIG_FILE).read_text())
-    cfg = dict(record["config"])
-    settings = E._settings_from(record)
-    config = replace(E.TrainConfig(), **{k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg.items()
-                                         if k != "settings"}, settings=settings)
+    config = E.load_train_config()
     held = E.held_out_objects(config, len(load_object_set("sfo", progress=progress).objects))
     crops, labels, heaps, _ = E.render_crops(held, n_heaps, np.random.default_rng([seed, 2, config.seed]), config,
                                              progress=progress)
@@ -281,7 +281,7 @@ def labelled_trials(log: pd.DataFrame) -> pd.DataFrame:
     """:func:`~sfo_repro.metrics.per_trial_table` with ``policy`` renamed
     ``policy/perception`` (:func:`label`), so runs of one policy under two
     perceptions stay apart."""
-    return per_trial_table(log.assign(policy=log["policy"].astype(str) + "/" + log["perception"].astype(str)))
+    return per_trial_table(log.assign(policy=log["policy"].astype(str) + LABEL_SEPARATOR + log["perception"].astype(str)))
 
 
 DEFICIT_COLUMNS = ("env", "policy", "n_pairs", "posp_markov_oracle", "deficit_oracle", "deficit_oracle_low",
