@@ -16,4 +16,4 @@ __version__ = "0.1.0"
 
 #: Version of the simulator's behaviour. Bump it whenever a change can alter
 #: any simulated number: cached runs made under another version are not reused.
-SIM_VERSION = "3"
+SIM_VERSION = "4"

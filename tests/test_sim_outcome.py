@@ -73,6 +73,37 @@ def test_suction_success_removes_object(sim):
     assert (sim.observe().segmentation != 0).all()
 
 
+def test_pick_of_a_body_nothing_touches_skips_the_resettle(sim):
+    """Removing a body no other object touches changes no force on the rest:
+    no step is simulated and the others keep their poses bit for bit."""
+    ext = (0.06, 0.06, 0.04)
+    load(sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.12), None)])
+    before = sim.pose(1)[0].tobytes(), sim.pose(1)[1].tobytes()
+    sim.perf = {}
+    try:
+        assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).success
+        assert sim.perf["settle_steps"] == 0
+    finally:
+        sim.perf = None
+    assert (sim.pose(1)[0].tobytes(), sim.pose(1)[1].tobytes()) == before
+
+
+def test_pick_of_a_body_another_leans_on_resettles(sim):
+    """A neighbour within ``resettle_contact_distance`` (here: side by side,
+    1 mm apart) makes the pick settle the heap again."""
+    ext = (0.06, 0.06, 0.04)
+    gap = 0.001
+    assert gap < sim.settings.resettle_contact_distance
+    load(sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.06 + gap + 2 * MARGIN), None)])
+    sim.perf = {}
+    try:
+        assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).success
+        assert sim.perf["settle_steps"] >= sim.settings.settle_check_every
+    finally:
+        sim.perf = None
+    assert sim.heap_at_rest()
+
+
 def test_failure_leaves_world_unchanged(sim):
     ext = (0.06, 0.06, 0.04)
     load(sim, [(box(0, ext), on_floor(ext), HiddenProperties(porous=True))])

@@ -23,7 +23,14 @@ class SimSettings:
     -------
     time_step : s. 1/240 s is pybullet's default and the step its contact
         solver is tuned for.
-    solver_iterations : pybullet's default (50).
+    solver_iterations : contact-solver iterations per step (20; pybullet's
+        default is 50). Measured on 8 `both` heaps (SIM_VERSION 4): 20
+        iterations keep a settled heap as still as 50 do (median drift over
+        one further second 0.57 mm vs 0.43 mm, max 2.5 vs 5.0 mm) at about
+        60 % of the cost per step, while 10 iterations let heaps creep
+        (1.95 mm median) and need more steps to come to rest. A speed
+        choice (issue 5); Table II was regenerated with it and compared
+        with the 50-iteration tables (environment.md, "Speed").
     gravity : m/s^2, along world -z.
     bin_friction : Coulomb coefficient of the bin and table (cardboard-ish 0.5).
     linear_damping, angular_damping : pybullet's defaults (0.04); they bleed
@@ -69,6 +76,12 @@ class SimSettings:
     settle_check_every : steps between two rest checks.
     settle_max_steps : cap on the settling steps of heap generation (10 s).
     resettle_max_steps : cap on the settling after a pick (5 s).
+    resettle_contact_distance : metres; after a pick the heap is settled
+        again only if some object lay within this distance of the picked
+        body (``getClosestPoints``, collision margins included). Otherwise
+        nothing rested on or leaned against it, removing it changes no force
+        on the rest, and no step is simulated (2 mm: twice Bullet's 1 mm
+        margin, so resting contacts always count).
     max_redrops : an object that ends outside the bin is dropped again at a
         new random pose up to this many times, then left out of the heap and
         recorded in ``Heap.left_out``.
@@ -105,7 +118,7 @@ class SimSettings:
 
     # physics
     time_step: float = 1.0 / 240.0
-    solver_iterations: int = 50
+    solver_iterations: int = 20
     gravity: float = 9.81
     bin_friction: float = 0.5
     linear_damping: float = 0.04
@@ -137,6 +150,7 @@ class SimSettings:
     settle_check_every: int = 10
     settle_max_steps: int = 2400
     resettle_max_steps: int = 1200
+    resettle_contact_distance: float = 0.002
     max_redrops: int = 3
     # execution noise
     exec_position_std: float = 0.002

@@ -26,8 +26,9 @@ builds the same shapes) and the simulator kept one face locator per object
 ever seen (now an LRU of :data:`LOCATOR_CACHE_SIZE`). Both grew until the
 object set (1,929 objects) was exhausted, about 0.5 MiB per heap.
 
-Speed. Settling after a pick stops as soon as the heap is at rest
-(``settle_to_rest``), observations are rendered only when the world changed
+Speed. Settling after a pick is skipped when no object touched the picked
+body (``resettle_contact_distance``) and otherwise stops as soon as the heap
+is at rest (``settle_to_rest``), observations are rendered only when the world changed
 since the last render (``cache_render``; a :meth:`load` of the heap loaded
 last reuses that heap's first render, the world being identical), and
 ``perf`` -- ``None`` unless a benchmark sets it to a dict -- accumulates
@@ -235,6 +236,12 @@ class Simulator:
                 return True
         return False
 
+    def touches_any(self, uid: int, uids: Sequence[int]) -> bool:
+        """Whether body ``uid`` lies within ``resettle_contact_distance`` of
+        any of ``uids`` (the bin is not asked)."""
+        c, d = self._client, self.settings.resettle_contact_distance
+        return any(p.getClosestPoints(uid, other, d, physicsClientId=c) for other in uids if other != uid)
+
     def step(self, n: int = 1) -> None:
         for _ in range(int(n)):
             p.stepSimulation(physicsClientId=self._client)
@@ -418,8 +425,10 @@ class Simulator:
 
     def execute(self, grasp: Grasp, gripper: Gripper, rng: np.random.Generator) -> Outcome:
         """Execute a grasp: noise, ground-truth outcome, and on success the
-        object leaves the bin and the heap re-settles (``resettle_max_steps``).
-        A failure leaves the world unchanged."""
+        object leaves the bin and the heap re-settles (until at rest, at most
+        ``resettle_max_steps``; not at all when no object lay within
+        ``resettle_contact_distance`` of it). A failure leaves the world
+        unchanged."""
         perf = self.perf
         t0 = time.perf_counter() if perf is not None else 0.0
         executed = self.perturb(grasp, rng)
@@ -431,10 +440,13 @@ class Simulator:
             slot = outcome.object_id
             uid = self._slot_uid.pop(slot)
             del self._uid_slot[uid]
+            rest = list(self._slot_uid.values())
+            supported = self.settle_to_rest and self.touches_any(uid, rest)
             self.despawn(uid)
             n_max = self.settings.resettle_max_steps
             if self.settle_to_rest:
-                _, steps = self.settle(list(self._slot_uid.values()), n_max)
+                # nothing rested on or leaned against the picked body: removing it changes no force
+                _, steps = self.settle(rest, n_max) if supported else (True, 0)
             else:
                 self.step(n_max)
                 steps = n_max
