@@ -282,6 +282,38 @@ def test_mixture_of_one_point_has_the_covariance_floor():
     assert np.allclose(draws.var(axis=0), [2.0, 0.5], rtol=0.1)
 
 
+@pytest.mark.parametrize("D", [2, 3, 4])
+def test_log_density_equals_the_textbook_formula(D):
+    # the 2-D closed form and the LAPACK path against the definition, component by component
+    from sfo_repro.planner.cem import _log_gauss
+
+    g = rng(D)
+    x = g.normal(0, 30, (40, D))
+    means = g.normal(0, 30, (3, D))
+    A = g.normal(0, 2, (3, D, D))
+    covs = A @ A.transpose(0, 2, 1) + np.eye(D)
+    got = _log_gauss(x, means, covs)
+    assert got.shape == (3, 40)
+    for k in range(3):
+        d = x - means[k]
+        maha = np.sum(d @ np.linalg.inv(covs[k]) * d, axis=1)
+        want = -0.5 * (maha + np.log(np.linalg.det(covs[k])) + D * np.log(2 * np.pi))
+        assert np.allclose(got[k], want, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("D", [2, 4])
+def test_mixture_fit_is_deterministic_and_a_valid_mixture(D):
+    x = rng(7).normal(0, 5, (63, D))
+    floor = np.full(D, 0.5)
+    a, b = fit_mixture(x, 3, floor, rng(2)), fit_mixture(x, 3, floor, rng(2))
+    for name in ("weights", "means", "covariances"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert a.weights.sum() == pytest.approx(1.0, abs=1e-12) and (a.weights > 0).all()
+    assert np.allclose(a.covariances, a.covariances.transpose(0, 2, 1), atol=1e-12)
+    # every component keeps at least the floor: covariance - floor is positive semi-definite
+    assert (np.linalg.eigvalsh(a.covariances - np.diag(floor)) > -1e-9).all()
+
+
 def test_cross_entropy_concentrates_on_the_optimum():
     target = np.array([30.0, -10.0])
 
@@ -537,6 +569,36 @@ def test_line_reader_equals_the_plain_lookup_on_and_far_off_the_image(heap):
                                       _lookup(scene.blocking_height, rows + d_r, cols + d_c, outside))
     empty = _LineReader(scene, np.zeros((0, 5)), np.zeros((0, 5)))
     assert empty.read("blocking_height", np.inf).shape == (0, 5)
+    # straight lines (``monotone``: the on-map check reads the end samples only), partly
+    # within the reader's border and partly far off it
+    for spread in (1.0, 10.0):
+        c = g.uniform([-50, -50], [170, 210], (7, 2)) * spread
+        phi = g.uniform(0, 2 * np.pi, 7)
+        s = np.arange(-40, 41) * 0.5
+        rows, cols = c[:, 0:1] + s * np.sin(phi)[:, None], c[:, 1:2] + s * np.cos(phi)[:, None]
+        reader = _LineReader(scene, rows, cols, monotone=True)
+        d_r, d_c = g.normal(0, 2, (7, 1)), g.normal(0, 2, (7, 1))
+        assert np.array_equal(reader.read("blocking_height", np.inf), _lookup(scene.blocking_height, rows, cols, np.inf))
+        assert np.array_equal(reader.read("blocking_height", np.inf, d_r, d_c),
+                              _lookup(scene.blocking_height, rows + d_r, cols + d_c, np.inf))
+
+
+def test_jaw_candidates_rejected_early_report_quality_0_and_no_geometry(heap):
+    from sfo_repro.planner.jaw import evaluate_jaw
+
+    scene = prepare(heap)
+    stats = segment_stats(scene, None)
+    floor = np.argwhere(~scene.object & scene.valid)[:5].astype(float)  # centres off the objects
+    on = np.argwhere(scene.object)[::10].astype(float)
+    centres = np.concatenate([floor, on])
+    phi = rng(4).uniform(0, np.pi, len(centres))
+    ev = evaluate_jaw(scene, stats, scene.object, JAW, centres, phi)
+    assert (ev.quality[:5] == 0).all() and np.isnan(ev.position[:5]).all() and np.isnan(ev.width[:5]).all()
+    assert np.array_equal(ev.pixel[:5], floor.astype(np.int64))
+    # a row's result does not depend on the batch (the steps run on subsets of rows)
+    alone = [evaluate_jaw(scene, stats, scene.object, JAW, centres[i:i + 1], phi[i:i + 1]) for i in range(len(centres))]
+    assert np.array_equal(ev.quality, np.concatenate([a.quality for a in alone]))
+    assert (ev.quality > 0).sum() >= 2
 
 
 def test_cups_that_differ_only_by_name_share_evaluations_exactly(heap):

@@ -58,18 +58,29 @@ _LOG_2PI = np.log(2 * np.pi)
 
 
 def _log_gauss(x: np.ndarray, means: np.ndarray, covs: np.ndarray, diff: np.ndarray | None = None) -> np.ndarray:
-    """(n, K) log densities of (n, D) points under K Gaussians.
+    """(K, n) log densities of (n, D) points under K Gaussians.
 
     diff : optional (K, n, D) ``x[None] - means[:, None]``, when the caller
         has it already (the same numbers either way).
+
+    D = 2 (the suction mixtures) in closed form: the Mahalanobis term is
+    ``(d u^2 - 2 b u v + a v^2) / (a d - b^2)`` for the covariance
+    ``[[a, b], [b, d]]``, no LAPACK call; larger D through
+    ``np.linalg.inv`` and ``np.linalg.slogdet``.
     """
     D = x.shape[1]
-    inv = np.linalg.inv(covs)  # (K, D, D)
-    _, logdet = np.linalg.slogdet(covs)
     if diff is None:
         diff = x[None, :, :] - means[:, None, :]  # (K, n, D)
-    maha = np.einsum("kni,kij,knj->kn", diff, inv, diff)
-    return (-0.5 * (maha + logdet[:, None] + D * _LOG_2PI)).T
+    if D == 2:
+        a, b, d = covs[:, 0, 0:1], covs[:, 0, 1:2], covs[:, 1, 1:2]  # (K, 1)
+        det = a * d - b * b
+        u, v = diff[..., 0], diff[..., 1]
+        maha = (d * (u * u) - 2.0 * b * (u * v) + a * (v * v)) / det
+        logdet = np.log(det)
+    else:
+        maha = ((diff @ np.linalg.inv(covs)) * diff).sum(axis=2)  # (K, n)
+        logdet = np.linalg.slogdet(covs)[1][:, None]
+    return -0.5 * (maha + (logdet + D * _LOG_2PI))
 
 
 def fit_mixture(x: np.ndarray, n_components: int, covariance_floor: np.ndarray, rng: np.random.Generator,
@@ -83,36 +94,45 @@ def fit_mixture(x: np.ndarray, n_components: int, covariance_floor: np.ndarray, 
         usable search distribution (units of ``x`` squared).
     rng : initialises the means (K distinct points drawn without replacement).
 
-    Speed: each EM step is a handful of whole-array operations; the
-    point-to-mean differences of an M-step are reused by the next E-step
-    (they are the same numbers), so a step costs ~60 us for the planner's
-    sizes. The arithmetic is exactly that of the plain textbook loop: the
-    same generator state gives bit-identical mixtures.
+    EM: means start at the drawn points, every covariance at the points'
+    (biased) covariance plus the floor, weights uniform; each step computes
+    the responsibilities (E), then weights, means and floored covariances
+    (M); the loop stops after ``settings.em_iterations`` steps or when the
+    mean log-likelihood of the E-step changed by less than
+    ``settings.em_tolerance``. Each step is a handful of whole-array
+    operations over all components in (K, n) layout (a closed-form 2 x 2
+    density, matrix products instead of ``einsum``); the point-to-mean
+    differences of an M-step are reused by the next E-step. Same inputs and
+    generator state give bit-identical mixtures.
     """
     x = np.asarray(x, np.float64)
     n, D = x.shape
     K = max(1, min(int(n_components), n))
     floor = np.diag(np.asarray(covariance_floor, np.float64))
     means = x[rng.choice(n, size=K, replace=False)].copy()
-    spread = np.cov(x.T, bias=True).reshape(D, D) if n > 1 else np.zeros((D, D))
+    if n > 1:
+        centred = x - x.mean(axis=0)
+        spread = centred.T @ centred / n  # np.cov(x.T, bias=True)
+    else:
+        spread = np.zeros((D, D))
     covs = np.repeat((spread + floor)[None], K, axis=0)
     weights = np.full(K, 1.0 / K)
     previous = -np.inf
     xk = x[None, :, :]
     diff = xk - means[:, None, :]
     for _ in range(settings.em_iterations):
-        logp = _log_gauss(x, means, covs, diff)
-        logp += np.log(weights)[None, :]
-        top = logp.max(axis=1, keepdims=True)
+        logp = _log_gauss(x, means, covs, diff)  # (K, n)
+        logp += np.log(weights)[:, None]
+        top = logp.max(axis=0)
         p = np.exp(logp - top)
-        total = p.sum(axis=1, keepdims=True)
-        resp = p / total  # (n, K)
-        nk = resp.sum(axis=0) + 1e-12
+        total = p.sum(axis=0)
+        resp = p / total  # (K, n)
+        nk = resp.sum(axis=1) + 1e-12
         weights = nk / n
-        means = (resp.T @ x) / nk[:, None]
+        means = (resp @ x) / nk[:, None]
         diff = xk - means[:, None, :]
-        covs = np.einsum("nk,kni,knj->kij", resp, diff, diff) / nk[:, None, None] + floor[None]
-        ll = float((top[:, 0] + np.log(total[:, 0])).sum() / n)  # np.mean's arithmetic, without its wrapper
+        covs = (diff.transpose(0, 2, 1) * resp[:, None, :]) @ diff / nk[:, None, None] + floor
+        ll = float((top + np.log(total)).sum() / n)
         if abs(ll - previous) < settings.em_tolerance:
             break
         previous = ll

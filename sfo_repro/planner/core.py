@@ -8,9 +8,10 @@ observation and :func:`plan` per mask set (the policies re-plan with new
 masks on an unchanged heap; world points, heights, object pixels, depth
 edges and height gradients are computed once in :func:`prepare`; a
 :func:`plan` call on a prepared scene of a 12-object heap, 120 x 160 pixels,
-one suction cup and one jaw, takes about 18 ms of CPU on the project machine
-(24 ms before the vectorisation pass, with bit-identical candidates),
-:func:`prepare` about 2 ms). The scene caches what re-plans of the same heap
+one suction cup and one jaw, takes about 13 ms of CPU on the project machine
+(24 ms before the vectorisation passes; 60 simulator scenes measured 14.4 ms
+before the last one, which filters jaw candidates stage by stage and fits the
+mixtures with fewer, larger array operations), :func:`prepare` about 2 ms). The scene caches what re-plans of the same heap
 share: segment statistics and every suction evaluation (a pixel's evaluation
 does not depend on the masks, which only decide where a grasp may be).
 
@@ -185,9 +186,10 @@ class SegmentStats:
         safe = np.maximum(lab, 0)
         if self.centroid.size == 0:
             return np.zeros(len(pixels))
-        d = np.linalg.norm(np.asarray(xy, np.float64) - self.centroid[safe], axis=1)
+        dxy = np.asarray(xy, np.float64) - self.centroid[safe]
+        d = np.sqrt((dxy * dxy).sum(axis=1))  # np.linalg.norm's arithmetic
         with np.errstate(invalid="ignore"):
-            q = np.clip(1.0 - d / self.size[safe], 0.0, 1.0)
+            q = np.minimum(np.maximum(1.0 - d / self.size[safe], 0.0), 1.0)
         return np.where((lab >= 0) & np.isfinite(q), q, 0.0)
 
 
@@ -346,7 +348,7 @@ def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[G
     def score(x: np.ndarray) -> np.ndarray:
         px = np.rint(x).astype(np.int64)
         inside = (px[:, 0] >= 0) & (px[:, 0] < H) & (px[:, 1] >= 0) & (px[:, 1] < W)
-        px = np.clip(px, 0, [H - 1, W - 1])
+        px = np.minimum(np.maximum(px, 0), [H - 1, W - 1])
         ok = inside & allowed[px[:, 0], px[:, 1]]
         key = px[:, 0] * W + px[:, 1]
         new = np.unique(key[slot[key] < 0])

@@ -176,6 +176,10 @@ class JawEval:
     angle to the closing line, radians. clearance : (n,) metres.
     planned_width : (n,) metres, the width the grasp reports (``Grasp.width``):
     ``min(width + 2 width_margin, max_opening - 2 pre_open_gap)``.
+
+    A candidate rejected before its contacts were placed (centre off the
+    objects, no squeeze, palm collision) has quality 0, NaN in the float
+    fields and its rounded, clipped centre as ``pixel``.
     """
 
     quality: np.ndarray
@@ -203,6 +207,10 @@ class _At:
         """Values of ``image`` there; ``outside`` off the image."""
         return np.where(self.inside, image.ravel()[self.index], outside)
 
+    def read_points(self, scene: PlannerScene) -> np.ndarray:
+        """(..., 3) world points of the scene there; NaN off the image."""
+        return np.where(self.inside[..., None], scene.points.reshape(-1, 3)[self.index], np.nan)
+
 
 def _lookup(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, outside) -> np.ndarray:
     """Nearest-pixel lookup of float coordinates; ``outside`` off the image."""
@@ -228,31 +236,48 @@ def _scene_lookup(scene: PlannerScene, name: str, rows: np.ndarray, cols: np.nda
 class _LineReader:
     """:func:`_scene_lookup` along (n, M) sample lines ``rows + d_rows``,
     ``cols + d_cols`` (the same values), reusing its index buffers for the
-    several lines read around one set of closing lines."""
+    several lines read around one set of closing lines.
 
-    def __init__(self, scene: PlannerScene, rows: np.ndarray, cols: np.ndarray):
-        self.scene, self.rows, self.cols = scene, rows, cols
+    monotone : every row of ``rows`` and of ``cols`` is monotone along its
+        last axis (straight sample lines), so the extremes of a row, also
+        after adding a per-row offset and rounding, are its two end samples:
+        the on-the-map check reads those alone.
+    """
+
+    def __init__(self, scene: PlannerScene, rows: np.ndarray, cols: np.ndarray, monotone: bool = False):
+        self.scene, self.rows, self.cols, self.monotone = scene, rows, cols, monotone
         self.fr, self.fc = np.empty_like(rows), np.empty_like(cols)
-        self.ir, self.ic = np.empty(rows.shape, np.intp), np.empty(cols.shape, np.intp)
+        self.ir = np.empty(rows.shape, np.intp)
+
+    def _within(self, fr: np.ndarray, fc: np.ndarray, H: int, W: int, B: int) -> bool:
+        """Whether every rounded sample lies on the map or its ``B`` border (False for NaN)."""
+        if not fr.size:
+            return False
+        if self.monotone and fr.shape[-1] > 1:
+            fr, fc = fr[..., [0, -1]], fc[..., [0, -1]]
+        return bool(fr.min() >= -B and fr.max() <= H - 1 + B and fc.min() >= -B and fc.max() <= W - 1 + B)
 
     def read(self, name: str, outside: float, d_rows=None, d_cols=None) -> np.ndarray:
         H, W = self.scene.shape
-        fr, fc, ir, ic = self.fr, self.fc, self.ir, self.ic
+        fr, fc, ir = self.fr, self.fc, self.ir
         if d_rows is None:
             np.rint(self.rows, out=fr)
             np.rint(self.cols, out=fc)
         else:
             np.rint(np.add(self.rows, d_rows, out=fr), out=fr)
             np.rint(np.add(self.cols, d_cols, out=fc), out=fc)
+        B = _LINE_BORDER
+        if self._within(fr, fc, H, W, B):
+            # every sample lands on the map or its wide border: no clamping; the flat index
+            # (integer-valued floats, exact) is formed before the one conversion to integers
+            fr *= W + 2 * B
+            fr += fc
+            fr += B * (W + 2 * B) + B
+            np.copyto(ir, fr, casting="unsafe")
+            return np.take(self.scene.padded(name, outside, B).ravel(), ir)
+        ic = np.empty(fc.shape, np.intp)
         np.copyto(ir, fr, casting="unsafe")  # fr.astype(np.intp)
         np.copyto(ic, fc, casting="unsafe")
-        B = _LINE_BORDER
-        if fr.size and fr.min() >= -B and fr.max() <= H - 1 + B and fc.min() >= -B and fc.max() <= W - 1 + B:
-            # every sample lands on the map or its wide border: no clamping (False for NaN)
-            ir *= W + 2 * B
-            ir += ic
-            ir += B * (W + 2 * B) + B
-            return np.take(self.scene.padded(name, outside, B).ravel(), ir)
         np.minimum(np.maximum(ir, -1, out=ir), H, out=ir)
         np.minimum(np.maximum(ic, -1, out=ic), W, out=ic)
         ir *= W + 2
@@ -290,7 +315,7 @@ def _world_direction(scene: PlannerScene, d_row: np.ndarray, d_col: np.ndarray) 
     intr = scene.intrinsics
     cam = np.stack([d_col / intr.fx, d_row / intr.fy, np.zeros_like(d_row)], axis=-1)
     xy = (cam @ scene.camera_pose[:3, :3].T)[..., :2]
-    norm = np.linalg.norm(xy, axis=-1, keepdims=True)
+    norm = np.sqrt((xy * xy).sum(axis=-1, keepdims=True))  # np.linalg.norm's arithmetic
     return xy / np.where(norm > 0, norm, 1.0)
 
 
@@ -300,7 +325,7 @@ def _gradient_direction(scene: PlannerScene, g_row: np.ndarray, g_col: np.ndarra
     intr = scene.intrinsics
     cam = np.stack([g_col * intr.fx, g_row * intr.fy, np.zeros_like(g_row)], axis=-1)
     xy = (cam @ scene.camera_pose[:3, :3].T)[..., :2]
-    norm = np.linalg.norm(xy, axis=-1, keepdims=True)
+    norm = np.sqrt((xy * xy).sum(axis=-1, keepdims=True))  # np.linalg.norm's arithmetic
     return xy / np.where(norm > 0, norm, 1.0), norm[..., 0] > 1e-9
 
 
@@ -313,6 +338,11 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     allowed : (H, W) bool, pixels a grasp may be centred on (object and not
         masked).
     Returns a :class:`JawEval`; the rule is in the module docstring.
+
+    The steps run on the candidates still standing: the closing lines only
+    for centres on an object pixel, the contacts, normals and finger strips
+    only for grasps whose squeeze and palm check passed (each row is computed
+    on its own, so a row's numbers do not depend on the others).
     """
     centres = np.asarray(centres, np.float64).reshape(-1, 2)
     phi = np.asarray(phi, np.float64).reshape(-1)
@@ -330,14 +360,38 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     centre_depth = np.where(np.isfinite(centre_depth), centre_depth, scene.min_depth)
     reach = gripper.finger_depth - settings.palm_margin  # deepest grip the palm allows
     max_off = min(settings.max_depth_offset, reach)
-    offset = np.clip(settings.depth_fraction * z_top, settings.min_depth_offset, max_off)
+    offset = np.minimum(np.maximum(settings.depth_fraction * z_top, settings.min_depth_offset), max_off)
     z_rule = np.maximum(z_top - offset, settings.floor_margin)
 
+    H, W = allowed.shape
+    centre_px = np.minimum(np.maximum(np.rint(centres), 0), [H - 1, W - 1]).astype(np.int64)
+    out = JawEval(quality=np.zeros(n), pixel=centre_px,
+                  position=np.full((n, 3), np.nan), axis=np.full((n, 3), np.nan), width=np.full(n, np.nan),
+                  angle=np.full(n, np.nan), clearance=np.full(n, np.nan), planned_width=np.full(n, np.nan))
+    a = np.flatnonzero(centre_ok)
+    if a.size == 0:
+        return out
+    squeezed = _squeeze(scene, gripper, settings, centres[a], u[a], u_perp[a], z_top[a], z_rule[a],
+                        centre_depth[a], f_mean, reach)
+    keep, z_g, first_p, first_m, rows, cols = squeezed
+    if keep.size == 0:
+        return out
+    b = a[keep]
+    _grip(scene, stats, allowed, gripper, settings, centres[b], u[b], u_perp[b], z_g, first_p, first_m,
+          rows, cols, f_mean, out, b)
+    return out
+
+
+def _squeeze(scene, gripper, settings, centres, u, u_perp, z_top, z_rule, centre_depth, f_mean, reach):
+    """Steps 1-3 of the module docstring (grasp height, contacts, palm) for
+    centres on object pixels. Returns the positions of the grasps that pass,
+    and their grasp heights, contact samples (``first_p``, ``first_m``) and
+    closing lines (rows, cols)."""
     half = int(np.ceil(search_length_px(scene, gripper, settings) / settings.line_step))
     s = np.arange(-half, half + 1) * settings.line_step  # (M,)
     rows = centres[:, 0:1] + s[None, :] * u[:, 0:1]
     cols = centres[:, 1:2] + s[None, :] * u[:, 1:2]
-    lines = _LineReader(scene, rows, cols)
+    lines = _LineReader(scene, rows, cols, monotone=True)
     h_line = lines.read("blocking_height", np.inf)
 
     def squeeze(z_g: np.ndarray):
@@ -346,39 +400,52 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         return has_p & has_m, first_p, first_m
 
     # the palm strip's heights, full finger width (three lines across it; the middle one
-    # is the closing line itself): independent of the grasp height, so read once
+    # is the closing line itself): independent of the grasp height, so read once, and
+    # kept as running maxima outward from the centre (every palm window holds the centre)
     ppm_c = f_mean / centre_depth  # pixels per metre at the centre's depth
     h_strip = h_line
     for w in (-0.5, 0.5):
         off = (w * gripper.finger_width * ppm_c)[:, None]
         h_w = lines.read("blocking_height", np.inf, off * u_perp[:, 0:1], off * u_perp[:, 1:2])
         h_strip = np.maximum(h_strip, h_w, out=None if h_strip is h_line else h_strip)
-    k_line = np.arange(len(s))[None, :]
-    palm_buffers = (np.empty(h_strip.shape, bool), np.empty(h_strip.shape, bool), np.empty_like(h_strip))
-    gap = (settings.width_margin + gripper.pre_open_gap) * ppm_c / settings.line_step  # samples
+    up_max = np.maximum.accumulate(h_strip[:, half:], axis=1)  # samples half .. half + k
+    down_max = np.maximum.accumulate(h_strip[:, half::-1], axis=1)  # samples half - k .. half
+    at_row = np.arange(len(h_line))
+    gap = (settings.width_margin + gripper.pre_open_gap) * ppm_c / settings.line_step  # samples, >= 0
 
     def palm_height(first_p: np.ndarray, first_m: np.ndarray) -> np.ndarray:
         """Highest observed point under the palm: the strip between the open
-        fingers' inner faces (contacts plus the pre-open gap), full finger width."""
+        fingers' inner faces (contacts plus the pre-open gap), full finger width,
+        i.e. the strip's samples ``floor(lo) .. ceil(hi)`` (a window about the
+        centre sample, as ``gap >= 0``)."""
         lo = half - (first_m - 0.5 + gap)
         hi = half + (first_p - 0.5 + gap)
-        # np.where(inside, h_strip, -inf).max(axis=1), in reused buffers
-        inside, upper, h = palm_buffers
-        np.greater_equal(k_line, np.floor(lo)[:, None], out=inside)
-        inside &= np.less_equal(k_line, np.ceil(hi)[:, None], out=upper)
-        h.fill(-np.inf)
-        np.copyto(h, h_strip, where=inside)
-        return h.max(axis=1)
+        k_hi = np.minimum(np.maximum(np.ceil(hi) - half, 0), half).astype(np.intp)
+        k_lo = np.minimum(np.maximum(half - np.floor(lo), 0), half).astype(np.intp)
+        return np.maximum(up_max[at_row, k_hi], down_max[at_row, k_lo])
 
     # the palm sits finger_depth above the fingertips: raise the grasp until it clears
     # the highest point between the fingers, then squeeze again at the new height
     found, first_p, first_m = squeeze(z_rule)
     z_g = np.maximum(z_rule, palm_height(first_p, first_m) - reach)
-    ok = centre_ok & (z_g < z_top)
+    ok = z_g < z_top
     found, first_p, first_m = squeeze(z_g)
     ok &= found & (first_p > 0) & (first_m > 0)
     palm = palm_height(first_p, first_m)
     ok &= palm <= z_g + reach + 1e-9
+    keep = np.flatnonzero(ok)
+    return keep, z_g[keep], first_p[keep], first_m[keep], rows[keep], cols[keep]
+
+
+def _grip(scene, stats, allowed, gripper, settings, centres, u, u_perp, z_g, first_p, first_m, rows, cols,
+          f_mean, out: JawEval, at: np.ndarray) -> None:
+    """Steps 3-5 of the module docstring (width, normals, friction, finger
+    strips) and the quality, for grasps that passed :func:`_squeeze`; writes
+    their rows ``at`` of ``out``."""
+    intr = scene.intrinsics
+    n = len(centres)
+    half = (rows.shape[1] - 1) // 2
+    ok = np.ones(n, bool)
     s_p = (first_p - 0.5) * settings.line_step  # pixels from the centre, > 0
     s_m = (first_m - 0.5) * settings.line_step
 
@@ -411,9 +478,9 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
         r_in = centres[:, 0] + (first - 1 - step) * settings.line_step * sign * u[:, 0]
         c_in = centres[:, 1] + (first - 1 - step) * settings.line_step * sign * u[:, 1]
         at_in = _At(scene.shape, r_in, c_in)
-        p_last = np.stack([at_last.read(scene.flat("points", k), np.nan) for k in range(3)], axis=1)
-        p_in = np.stack([at_in.read(scene.flat("points", k), np.nan) for k in range(3)], axis=1)
-        p_next = np.stack([at_next.read(scene.flat("points", k), np.nan) for k in range(3)], axis=1)
+        p_last = at_last.read_points(scene)
+        p_in = at_in.read_points(scene)
+        p_next = at_next.read_points(scene)
         with np.errstate(invalid="ignore", divide="ignore"):
             rise_in = np.nan_to_num(np.maximum(p_in[:, 2] - p_last[:, 2], 0.0))
             drop = p_last[:, 2] - p_next[:, 2]
@@ -428,45 +495,13 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     (p_plus, n_plus, t_plus, hn_p, depth_p), (p_minus, n_minus, t_minus, hn_m, depth_m) = (
         tuple(v[:n] for v in sides), tuple(v[n:] for v in sides))
 
-    # horizontal normals from the outline: the contacts on two lines offset by
-    # +-contour_offset pixels across the closing line give the local tangent (a
-    # symmetric difference, exact to second order on a round outline); the smoothed
-    # gradient stands in where an offset line finds no contact (a corner)
-    u_world = _world_direction(scene, u[:, 0], u[:, 1])
-    d = settings.contour_offset
-    side_first = {}
-    for off in (d, -d):
-        h_off = lines.read("blocking_height", np.inf, off * u_perp[:, 0:1], off * u_perp[:, 1:2])
-        has_p, first_p, has_m, first_m = _first_below(h_off, z_g, half)
-        side_first[off] = ((has_p, first_p), (has_m, first_m))
-    for k, (sign, normal) in enumerate(((1.0, n_plus), (-1.0, n_minus))):
-        (has_a, f_a), (has_b, f_b) = side_first[d][k], side_first[-d][k]
-        s_a, s_b = (f_a - 0.5) * settings.line_step, (f_b - 0.5) * settings.line_step
-        t_row = sign * (s_a - s_b) * u[:, 0] + 2 * d * u_perp[:, 0]
-        t_col = sign * (s_a - s_b) * u[:, 1] + 2 * d * u_perp[:, 1]
-        tangent = _world_direction(scene, t_row, t_col)
-        outline = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
-        outline *= np.where(np.sum(outline * sign * u_world, axis=1) < 0, -1.0, 1.0)[:, None]
-        use = has_a & has_b & (f_a > 0) & (f_b > 0)
-        normal[:] = np.where(use[:, None], outline, normal)
     ok &= hn_p & hn_m & np.isfinite(depth_p) & np.isfinite(depth_m)
 
     chord = p_plus[:, :2] - p_minus[:, :2]
-    width = np.linalg.norm(chord, axis=1)
+    width = np.sqrt((chord * chord).sum(axis=1))  # np.linalg.norm's arithmetic
     axis_xy = chord / np.where(width > 0, width, 1.0)[:, None]
     ok &= (width > 0) & (width + 2 * gripper.pre_open_gap <= gripper.max_opening)
     planned = np.minimum(width + 2 * settings.width_margin, gripper.max_opening - 2 * gripper.pre_open_gap)
-
-    # friction cone on 3-D normals (horizontal part from the gradient, tilt from the
-    # profile); the object's friction is hidden, so the contact's coefficient is the pads'
-    # bounded by a conservative guess for the object (the simulator takes the minimum)
-    cone = np.arctan(min(gripper.friction, settings.assumed_object_friction))
-    cos_p = np.cos(t_plus) * np.sum(n_plus * u_world, axis=1)
-    cos_m = np.cos(t_minus) * np.sum(n_minus * -u_world, axis=1)
-    a_p = np.arccos(np.clip(np.where(np.isnan(cos_p), -1.0, cos_p), -1.0, 1.0))  # NaN -> -1 (np.nan_to_num's
-    a_m = np.arccos(np.clip(np.where(np.isnan(cos_m), -1.0, cos_m), -1.0, 1.0))  # result after the clip)
-    worst = np.maximum(a_p, a_m)
-    ok &= worst <= cone
 
     # finger strips: from half a step past each contact out to gap + thickness, full finger width
     along = np.linspace(0.0, 1.0, 4)[None, :]
@@ -493,20 +528,71 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
     pixel = np.stack([np.rint(mid_r), np.rint(mid_c)], axis=1).astype(np.int64)
     ok &= _lookup(allowed, mid_r, mid_c, False)
     H, W = allowed.shape
-    pixel = np.clip(pixel, 0, [H - 1, W - 1])
+    pixel = np.minimum(np.maximum(pixel, 0), [H - 1, W - 1])
 
     centre_xy = 0.5 * (p_plus[:, :2] + p_minus[:, :2])
     position = np.concatenate([centre_xy, (z_g + scene.floor_z)[:, None]], axis=1)
     axis = np.concatenate([axis_xy, np.zeros((n, 1))], axis=1)
 
-    q_fc = np.clip(1.0 - worst / cone, 0.0, 1.0)
+    # the friction cone last, on the grasps every other check admits (the outline's
+    # normals read two more closing lines; most rejections come earlier)
+    worst = np.full(n, np.nan)
+    f = np.flatnonzero(ok)
+    if f.size:
+        worst[f] = _worst_contact_angle(scene, settings, centres[f], u[f], u_perp[f], z_g[f], rows[f], cols[f],
+                                        n_plus[f], n_minus[f], t_plus[f], t_minus[f], half)
+    cone = np.arctan(min(gripper.friction, settings.assumed_object_friction))
+    with np.errstate(invalid="ignore"):
+        ok &= worst <= cone
+
+    q_fc = np.minimum(np.maximum(1.0 - worst / cone, 0.0), 1.0)
     q_centroid = stats.centroid_term(pixel, centre_xy)
-    q_clear = np.clip(clearance / settings.clearance_scale, 0.0, 1.0)
+    q_clear = np.minimum(np.maximum(clearance / settings.clearance_scale, 0.0), 1.0)
     with np.errstate(invalid="ignore"):
         quality = np.where(ok, q_fc * q_centroid * q_clear, 0.0)
-    quality = np.nan_to_num(quality, nan=0.0)
-    return JawEval(quality=quality, pixel=pixel, position=position, axis=axis, width=width, angle=worst,
-                   clearance=clearance, planned_width=planned)
+    out.quality[at] = np.nan_to_num(quality, nan=0.0)
+    out.pixel[at], out.position[at], out.axis[at], out.width[at] = pixel, position, axis, width
+    out.angle[at], out.clearance[at], out.planned_width[at] = worst, clearance, planned
+
+
+def _worst_contact_angle(scene, settings, centres, u, u_perp, z_g, rows, cols, n_plus, n_minus, t_plus, t_minus,
+                         half) -> np.ndarray:
+    """(n,) the larger angle of the two contacts' 3-D normals to the closing
+    line (step 4 of the module docstring); ``n_plus``, ``n_minus`` the
+    gradient's horizontal normals, replaced by the outline's where both offset
+    lines find contacts."""
+    # horizontal normals from the outline: the contacts on two lines offset by
+    # +-contour_offset pixels across the closing line give the local tangent (a
+    # symmetric difference, exact to second order on a round outline); the smoothed
+    # gradient stands in where an offset line finds no contact (a corner)
+    u_world = _world_direction(scene, u[:, 0], u[:, 1])
+    d = settings.contour_offset
+    lines = _LineReader(scene, rows, cols, monotone=True)
+    side_first = {}
+    for off in (d, -d):
+        h_off = lines.read("blocking_height", np.inf, off * u_perp[:, 0:1], off * u_perp[:, 1:2])
+        has_p, f_p, has_m, f_m = _first_below(h_off, z_g, half)
+        side_first[off] = ((has_p, f_p), (has_m, f_m))
+    for k, (sign, normal) in enumerate(((1.0, n_plus), (-1.0, n_minus))):
+        (has_a, f_a), (has_b, f_b) = side_first[d][k], side_first[-d][k]
+        s_a, s_b = (f_a - 0.5) * settings.line_step, (f_b - 0.5) * settings.line_step
+        t_row = sign * (s_a - s_b) * u[:, 0] + 2 * d * u_perp[:, 0]
+        t_col = sign * (s_a - s_b) * u[:, 1] + 2 * d * u_perp[:, 1]
+        tangent = _world_direction(scene, t_row, t_col)
+        outline = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+        outline *= np.where(np.sum(outline * sign * u_world, axis=1) < 0, -1.0, 1.0)[:, None]
+        use = has_a & has_b & (f_a > 0) & (f_b > 0)
+        normal[:] = np.where(use[:, None], outline, normal)
+
+    # friction cone on 3-D normals (horizontal part from the gradient, tilt from the
+    # profile); the object's friction is hidden, so the contact's coefficient is the pads'
+    # bounded by a conservative guess for the object (the simulator takes the minimum)
+    cos_p = np.cos(t_plus) * np.sum(n_plus * u_world, axis=1)
+    cos_m = np.cos(t_minus) * np.sum(n_minus * -u_world, axis=1)
+    # clipped to [-1, 1], NaN -> -1 (np.nan_to_num's result after the clip)
+    a_p = np.arccos(np.minimum(np.maximum(np.where(np.isnan(cos_p), -1.0, cos_p), -1.0), 1.0))
+    a_m = np.arccos(np.minimum(np.maximum(np.where(np.isnan(cos_m), -1.0, cos_m), -1.0), 1.0))
+    return np.maximum(a_p, a_m)
 
 
 def antipodal_seeds(scene: PlannerScene, gripper: ParallelJaw, n: int, rng: np.random.Generator,

@@ -161,7 +161,7 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
         rr = pixels[:, 0:1] + offsets[None, :, 0]
         cc = pixels[:, 1:2] + offsets[None, :, 1]
         inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
-        flat = np.clip(rr, 0, H - 1) * W + np.clip(cc, 0, W - 1)  # (n, m)
+        flat = np.minimum(np.maximum(rr, 0), H - 1) * W + np.minimum(np.maximum(cc, 0), W - 1)  # (n, m)
         px, py, pz = (scene.flat("points", k)[flat] for k in range(3))
         blocked = ~scene.object.ravel()[flat]  # floor, background or no depth
     centre = scene.points[pixels[:, 0], pixels[:, 1]]  # (n, 3)
@@ -199,25 +199,26 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
         evals[fit], evecs[fit] = np.linalg.eigh(cov)
     normal = evecs[:, :, 0]
     normal = normal * np.where(normal[:, 2] < 0, -1.0, 1.0)[:, None]
-    rms = np.where(ok, np.sqrt(np.clip(evals[:, 0], 0.0, None)), np.inf)
-    angle = np.arccos(np.clip(normal[:, 2], -1.0, 1.0))
+    rms = np.where(ok, np.sqrt(np.maximum(evals[:, 0], 0.0)), np.inf)
+    angle = np.arccos(np.minimum(np.maximum(normal[:, 2], -1.0), 1.0))
 
-    q_plan = np.clip(1.0 - rms / settings.planarity_scale, 0.0, 1.0)
-    q_angle = np.clip(1.0 - angle / settings.max_approach_angle, 0.0, 1.0)
+    q_plan = np.minimum(np.maximum(1.0 - rms / settings.planarity_scale, 0.0), 1.0)
+    q_angle = np.minimum(np.maximum(1.0 - angle / settings.max_approach_angle, 0.0), 1.0)
     approach = -normal
     stretch = np.full(len(pixels), np.inf)
     if ok.any():
         idx = np.flatnonzero(ok)
         ring = ring_offsets(approach[idx], gripper) + centre[idx, None, :]  # (k, N, 3)
         projected, ri, ci, on = project_along(scene, ring, approach[idx], settings.seal_iterations)
-        label = np.where(on, stats.labels[np.clip(ri, 0, H - 1), np.clip(ci, 0, W - 1)], -2)
+        r_on, c_on = np.minimum(np.maximum(ri, 0), H - 1), np.minimum(np.maximum(ci, 0), W - 1)
+        label = np.where(on, stats.labels[r_on, c_on], -2)
         own = stats.labels[pixels[idx, 0], pixels[idx, 1]]
         hole = (label != own[:, None]).any(axis=1)
         with np.errstate(invalid="ignore"):
             sig = suction_stretch(centre[idx], projected, approach[idx], gripper)
         stretch[idx] = np.where(hole | ~np.isfinite(sig), np.inf, sig)
     ok &= stretch <= gripper.seal_tolerance
-    q_seal = np.clip(1.0 - stretch / gripper.seal_tolerance, 0.0, 1.0)
+    q_seal = np.minimum(np.maximum(1.0 - stretch / gripper.seal_tolerance, 0.0), 1.0)
 
     q_centroid = stats.centroid_term(pixels, centre[:, :2])
     quality = np.where(ok, q_plan * q_angle * q_centroid * q_seal, 0.0)
@@ -227,27 +228,34 @@ def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionG
 
 def _bilinear(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, quad: np.ndarray | None = None) -> np.ndarray:
     """Bilinear interpolation of an (H, W) image at float pixel coordinates
-    (pixel centres at integers); NaN off the image or next to a NaN pixel."""
+    (pixel centres at integers); NaN off the image or next to a NaN pixel.
+
+    quad : optional :func:`_quad` of ``image`` (cached by the caller).
+    """
     H, W = image.shape
     r0, c0 = np.floor(rows), np.floor(cols)
     fr, fc = rows - r0, cols - c0
-    # r0 is integer-valued: r0 + 1 <= H - 1 is r0 <= H - 2 (also for inf and NaN)
-    inside = (r0 >= 0) & (r0 <= H - 2) & (c0 >= 0) & (c0 <= W - 2)
-    # np.clip(np.nan_to_num(r0), 0, H - 2): fmax sends NaN to the lower bound, 0
-    i = np.fmin(np.fmax(r0, 0.0), H - 2).astype(np.intp)
-    j = np.fmin(np.fmax(c0, 0.0), W - 2).astype(np.intp)
-    # the four neighbours of every pixel, one row of ``quad`` each: one gather
-    q = (quad if quad is not None else _quad(image))[i * W + j]
+    # cells are indexed in the image bordered by one NaN pixel: a cell that leaves the image
+    # holds a NaN corner, so its value is NaN without an inside test (0 * NaN is NaN); far
+    # positions and NaN (fmax sends NaN to the lower bound) clamp onto that border
+    i = np.fmin(np.fmax(r0, -1.0), H - 1).astype(np.intp)
+    j = np.fmin(np.fmax(c0, -1.0), W - 1).astype(np.intp)
+    i *= W + 1
+    i += j
+    i += W + 2
+    q = (quad if quad is not None else _quad(image))[i]  # the cell's four corners, one gather
     gr, gc = 1 - fr, 1 - fc
-    v = gr * gc * q[..., 0] + gr * fc * q[..., 1] + fr * gc * q[..., 2] + fr * fc * q[..., 3]
-    return np.where(inside, v, np.nan)
+    return gr * gc * q[..., 0] + gr * fc * q[..., 1] + fr * gc * q[..., 2] + fr * fc * q[..., 3]
 
 
 def _quad(image: np.ndarray) -> np.ndarray:
-    """(H W, 4) the values at (i, j), (i, j + 1), (i + 1, j), (i + 1, j + 1) of
-    every pixel ``i W + j`` (the last row and column repeat their neighbours'
-    edge, never read by :func:`_bilinear`)."""
-    p = np.pad(image, ((0, 1), (0, 1)), mode="edge")
+    """((H + 1) (W + 1), 4) the corners (i, j), (i, j + 1), (i + 1, j),
+    (i + 1, j + 1) of every cell ``(i + 1) (W + 1) + j + 1``, i in [-1, H - 1],
+    j in [-1, W - 1], of the image bordered by NaN (a cell with a corner off
+    the image holds NaN there)."""
+    H, W = image.shape
+    p = np.full((H + 2, W + 2), np.nan)
+    p[1:-1, 1:-1] = image
     return np.stack([p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]], axis=-1).reshape(-1, 4)
 
 
