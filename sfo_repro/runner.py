@@ -203,8 +203,8 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
         t0 = time.perf_counter()
         if scene is None or not reuse_scene:  # the world changed (or first step): observe and prepare once
             obs = sim.observe()
-            view = perception.view(obs, heap.object_ids, names)
             scene = prepare(obs)
+            view = perception.view(obs, heap.object_ids, names, scene=scene)
         plan_rng = trial_rng(seed, trial, f"plan/{len(rows) + 1}")
         while True:
             candidates = plan(scene, env.grippers, plan_rng, masks=policy.masks(view), segments=view.segments)

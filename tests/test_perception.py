@@ -118,6 +118,19 @@ def test_tracking_keeps_identities_across_a_removal():
     assert np.array_equal(again.segments, first.segments)
 
 
+def test_a_scene_prepared_by_the_caller_gives_the_same_view():
+    """The runner passes its planner scene to view(); a scene prepared with
+    other settings is not used (the view prepares its own)."""
+    obs = render(SEPARATED)
+    plain = EstimatedPerception(embedder=None).view(obs, (), GRIPPERS)
+    shared = EstimatedPerception(embedder=None).view(obs, (), GRIPPERS, scene=prepare(obs))
+    np.testing.assert_array_equal(plain.segments, shared.segments)
+    assert plain.identities == shared.identities
+    other = prepare(obs, PlannerSettings(object_threshold=0.03))
+    mismatched = EstimatedPerception(embedder=None).view(obs, (), GRIPPERS, scene=other)
+    np.testing.assert_array_equal(plain.segments, mismatched.segments)
+
+
 def test_registry_and_lazy_torch():
     import sys
 

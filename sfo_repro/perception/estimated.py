@@ -303,13 +303,19 @@ class EstimatedPerception:
         emb = np.stack(embs) if ids and all(e is not None for e in embs) else None
         return SegmentFeatures(np.array(ids, np.int64), cen, area, emb)
 
-    def view(self, obs: Observation, object_ids: tuple[int, ...], grippers: tuple[str, ...]) -> StepView:
+    def view(self, obs: Observation, object_ids: tuple[int, ...], grippers: tuple[str, ...],
+             scene=None) -> StepView:
         """Segment, embed and track one observation.
 
         object_ids : ignored (the robot does not know them); accepted for the
             perception interface.
+        scene : optional ``prepare(obs, settings)`` the caller made already
+            (the trial runner prepares every observation for the planner);
+            used when its settings are this perception's, else prepared here.
+            The same numbers either way.
         """
-        scene = prepare(obs, self.planner)
+        if scene is None or scene.settings != self.planner:
+            scene = prepare(obs, self.planner)
         labels = cluster_points(scene.points, scene.object, self.segmentation)
         embedder = self.embedder
         raw_emb = embedder.embed_segments(scene.height, labels) if embedder is not None else None

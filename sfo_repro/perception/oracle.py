@@ -16,8 +16,9 @@ class OraclePerception:
     def reset(self) -> None:
         """Start a new heap (nothing to forget: the oracle does not track)."""
 
-    def view(self, obs: Observation, object_ids: tuple[int, ...], grippers: tuple[str, ...]) -> StepView:
-        """object_ids : the set id of the object in each heap slot."""
+    def view(self, obs: Observation, object_ids: tuple[int, ...], grippers: tuple[str, ...], scene=None) -> StepView:
+        """object_ids : the set id of the object in each heap slot. scene :
+        ignored (accepted for the perception interface)."""
         if obs.segmentation is None:
             raise ValueError("oracle perception needs the simulator's segmentation")
         return StepView(
