@@ -29,6 +29,7 @@ COMMAND_MODULES = (
     "physical",
     "reproduce",
     "bench",
+    "shift",
     "train_embedding",
 )
 
