@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from sfo_repro import paper
+from sfo_repro import SIM_VERSION, paper
 from sfo_repro.attempt_log import column_table_markdown, template_csv
 from sfo_repro.errors import LogFormatError, UserInputError
 from sfo_repro.metrics import compute_metrics, per_trial_table
@@ -384,6 +384,8 @@ def test_shipped_files_readme_template_and_example():
     assert (d / physical.TEMPLATE_NAME).read_text() == template_csv()
     example = pd.read_csv(d / physical.EXAMPLE_NAME)
     assert example["notes"].str.contains("SIMULATED").all()
+    # made by the current simulator (regenerate it when SIM_VERSION changes)
+    assert example["notes"].str.endswith(f"; SIM_VERSION {SIM_VERSION}").all()
     assert sorted(example["policy"].unique()) == sorted(physical.EXAMPLE.policies)
     assert (example.groupby("policy")["trial"].nunique() == physical.EXAMPLE.n_trials).all()
     assert (example["env"] == "physical").all()

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from sfo_repro import SIM_VERSION
 from sfo_repro.errors import UserInputError
 from sfo_repro.paths import physical_dir
 
@@ -45,7 +46,9 @@ class ExampleSettings:
     env : the simulator's emulation of the paper's 12-SFO physical set.
     policies : the paper's five physical policies.
     n_trials : heaps per policy.
-    note : written into every row's ``notes`` column.
+    note : written into every row's ``notes`` column, with the simulator
+        version appended (``SIM_VERSION 4``), so a stale example is visible
+        in the file and caught by a test.
     """
 
     env: str = "physical"
@@ -131,7 +134,7 @@ def make_example_physical_csv(path: str | os.PathLike, seed: int = 0, *, workers
         raise UserInputError(f"{path} already exists; not overwriting it")
     log = simulate(settings.env, settings.policies, settings.n_trials, seed=seed, workers=workers,
                    progress=progress)
-    log = log.assign(notes=settings.note)
+    log = log.assign(notes=f"{settings.note}; SIM_VERSION {SIM_VERSION}")
     cols = [c.name for c in COLUMNS if c.name in log.columns]
     out = log[cols].copy()
     out["success"] = out["success"].astype(int)
