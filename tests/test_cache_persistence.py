@@ -38,8 +38,13 @@ def _still_masked(rows: pd.DataFrame) -> dict[str, set[int]]:
     return {g: k for g, k in out.items() if k}
 
 
+#: A root seed whose trial 0 ends with failures still in the cache (SIM_VERSION 4: seed 1's
+#: trial 0 ends with every failed object picked by the other cup, an empty cache).
+CARRY_SEED = 2
+
+
 def test_persisted_cache_at_the_next_trial_holds_the_previous_trials_failures():
-    config = RunConfig(ENV, seed=1, persist_cache=True)
+    config = RunConfig(ENV, seed=CARRY_SEED, persist_cache=True)
     policy = _Snapshots()
     results = list(run_persistent([TrialTask(config, t, ("cache",)) for t in (0, 1)], policy))
     assert [r.trial for r in results] == [0, 1] and not any(r.errors for r in results)
@@ -51,7 +56,7 @@ def test_persisted_cache_at_the_next_trial_holds_the_previous_trials_failures():
     assert policy.after[1] == carried  # ... is where trial 1 starts
     # without persistence trial 1 starts empty
     fresh = CachePolicy()
-    list(run_persistent([TrialTask(RunConfig(ENV, seed=1), 1, ("cache",))], fresh))
+    list(run_persistent([TrialTask(RunConfig(ENV, seed=CARRY_SEED), 1, ("cache",))], fresh))
     assert fresh.persist is False
 
 
