@@ -164,10 +164,14 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
               perception, timing: TimingModel, max_failures: int = MAX_FAILURES,
               radius: float = 0.015, min_radius: float | None = None,
               perception_name: str = "oracle", reuse_scene: bool = True,
-              perf: dict | None = None) -> tuple[list[Attempt], str]:
+              perf: dict | None = None, stop_after_picks: int | None = None) -> tuple[list[Attempt], str]:
     """Run one policy on one heap; returns (attempt rows, end reason).
 
-    End reasons: ``"cleared"`` (a), ``"no_grasp"`` (b), ``"max_failures"`` (c).
+    End reasons: ``"cleared"`` (a), ``"no_grasp"`` (b), ``"max_failures"`` (c),
+    and ``"stopped"`` when ``stop_after_picks`` objects have been picked
+    (``None``: never; for callers that look at the heap part-way, such as
+    :func:`sfo_repro.report.perception.segmentation_quality`; the world is
+    left as the last pick left it, so ``sim.observe()`` shows that state).
 
     The planner's cross-entropy sampling draws from stream ``plan/<n>`` for
     attempt ``n`` (re-plans after :meth:`Policy.relax` continue that stream),
@@ -235,6 +239,9 @@ def run_trial(sim, env: EnvSpec, heap, objects, policy: Policy, *, seed: int, tr
         streak = 0 if outcome.success else streak + 1
         if streak >= max_failures:
             end = "max_failures"
+            break
+        if stop_after_picks is not None and outcome.success and sum(r.success for r in rows) >= stop_after_picks:
+            end = "stopped"
             break
     if rows:
         rows[-1] = Attempt(**{**asdict(rows[-1]), "end_reason": end})

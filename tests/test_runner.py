@@ -222,3 +222,32 @@ def test_cached_estimated_runs_are_keyed_by_the_embedding_weights(monkeypatch, t
     after = run_dir_for(est), run_dir_for(ora)
     assert before[0] != after[0]  # new weights: a fresh folder for estimated runs
     assert before[1] == after[1]  # oracle runs do not depend on the weights
+
+
+def test_stop_after_picks_gives_the_first_attempts_of_the_full_trial(serial_run):
+    """The hook segmentation scoring uses: the same streams, so the rows are a
+    prefix of the trial's rows, ending on the k-th pick with reason 'stopped'."""
+    from dataclasses import asdict
+
+    from sfo_repro.objects.sets import load_object_set
+    from sfo_repro.perception import OraclePerception
+    from sfo_repro.policies import MarkovPolicy
+    from sfo_repro.runner import make_heap, run_trial
+    from sfo_repro.sim import Simulator
+
+    config = RunConfig(ENV, seed=3)
+    full = read_run(serial_run, ["markov"]).query("trial == 0").drop(columns=list(WALL_TIME_COLUMNS) + ["end_reason"])
+    k = 2
+    assert full.success.sum() > k  # the full trial picks more than k objects
+    objects = load_object_set(config.spec.object_set)
+    with Simulator() as sim:
+        heap = make_heap(sim, config, 0, objects)
+        rows, end = run_trial(sim, config.spec, heap, objects.objects, MarkovPolicy(), seed=3, trial=0,
+                              perception=OraclePerception(), timing=config.timing, stop_after_picks=k)
+        assert len(sim.remaining) == heap.n_objects - k
+    part = pd.DataFrame([asdict(r) for r in rows])
+    assert end == "stopped" and part.end_reason.iloc[-1] == "stopped"
+    assert part.success.sum() == k and bool(part.success.iloc[-1])
+    part = part.drop(columns=list(WALL_TIME_COLUMNS) + ["end_reason"])[list(full.columns)]
+    pd.testing.assert_frame_equal(part.reset_index(drop=True), full.iloc[:len(part)].reset_index(drop=True),
+                                  check_dtype=False)

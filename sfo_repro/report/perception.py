@@ -9,7 +9,9 @@ Heap ``i`` of an environment is trial ``i``'s heap of the runs
 share their heaps, so ``both`` stands for the three (:data:`SEGMENTATION_ENVS`). It is scored as generated (``picks``
 = 0) and again after Markov (oracle perception) has picked ``after_picks``
 objects from it (fewer if it stops first), when the heap is sparser and
-objects have tumbled. Each view's estimated segments
+objects have tumbled. Those picks are trial ``i`` of the Markov policy as the
+runs make it (:func:`sfo_repro.runner.run_trial` with ``stop_after_picks``:
+the same streams, so the same attempts as that trial's first ones). Each view's estimated segments
 (:func:`~sfo_repro.perception.estimated.segment_depth`) are compared with the
 ground-truth objects (the simulator's segmentation, every visible object
 pixel) by :func:`~sfo_repro.perception.embedding.label_segments`:
@@ -63,7 +65,7 @@ import pandas as pd
 from sfo_repro import paper
 from sfo_repro.environments import TABLE_II_ENVS
 from sfo_repro.metrics import per_trial_table
-from sfo_repro.rng import as_generator, trial_rng
+from sfo_repro.rng import as_generator
 from sfo_repro.stats import SETTINGS as STATS_SETTINGS, bootstrap_compare, bootstrap_ratio_of_sums, paired_values
 
 #: Environments whose segmentation is scored: ``both`` stands for the three
@@ -76,8 +78,6 @@ ORACLE_POLICIES = ("markov", "cluster")
 ESTIMATED_POLICIES = ("cluster", "cache")
 #: The physical environment's policies (all five, under estimated perception).
 PHYSICAL_POLICIES = ("markov", "cluster", "cache", "circle", "swap")
-#: Stream of the Markov picks that thin the heaps out for segmentation scoring.
-PICK_STREAM = "perception-eval"
 
 
 #: Joins policy and perception into one metrics name (:func:`label`).
@@ -112,9 +112,8 @@ def segmentation_quality(envs: Sequence[str], n_heaps: int, *, seed: int = 0, af
 
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import OraclePerception
-    from sfo_repro.planner import plan, prepare
     from sfo_repro.policies import MarkovPolicy
-    from sfo_repro.runner import MAX_FAILURES, RunConfig, make_heap
+    from sfo_repro.runner import RunConfig, make_heap, run_trial
     from sfo_repro.sim import Simulator
 
     rows = []
@@ -126,22 +125,14 @@ def segmentation_quality(envs: Sequence[str], n_heaps: int, *, seed: int = 0, af
             for i in tqdm(range(n_heaps), desc=f"{env_name}: segmentation", disable=not progress, leave=False):
                 heap = make_heap(sim, config, i, objects)
                 sim.load(heap, objects.objects)
-                obs = sim.observe()
-                rows.append(dict(env=env_name, heap=i, picks=0, **_score(sim, obs)))
-                rng = trial_rng(seed, i, PICK_STREAM)
-                policy, oracle = MarkovPolicy(), OraclePerception()
-                picked = streak = 0
-                while picked < after_picks and sim.remaining and streak < MAX_FAILURES:
-                    view = oracle.view(obs, heap.object_ids, env.gripper_names)
-                    grasp = policy.choose(plan(prepare(obs), env.grippers, rng, segments=view.segments), env.gripper_names)
-                    if grasp is None:
-                        break
-                    ok = sim.execute(grasp, env.gripper(grasp.gripper), rng).success
-                    picked, streak = picked + ok, 0 if ok else streak + 1
-                    if ok:
-                        obs = sim.observe()
+                rows.append(dict(env=env_name, heap=i, picks=0, **_score(sim, sim.observe())))
+                # Markov with exact segments thins the heap out: trial i's own streams (the runner's)
+                log, _ = run_trial(sim, env, heap, objects.objects, MarkovPolicy(), seed=seed, trial=i,
+                                   perception=OraclePerception(), timing=config.timing,
+                                   stop_after_picks=after_picks)
+                picked = sum(a.success for a in log)
                 if picked and sim.remaining:
-                    rows.append(dict(env=env_name, heap=i, picks=picked, **_score(sim, obs)))
+                    rows.append(dict(env=env_name, heap=i, picks=picked, **_score(sim, sim.observe())))
     return pd.DataFrame(rows, columns=["env", "heap", "picks", "n_objects", "n_segments", "iou_sum", "n_over", "n_under"])
 
 
