@@ -228,19 +228,15 @@ class Simulator:
         p.removeBody(uid, physicsClientId=self._client)
         self._touch()
 
+    def near(self, uid: int, uids: Sequence[int], distance: float) -> bool:
+        """Whether body ``uid`` lies within ``distance`` metres of any of
+        ``uids`` (collision margins included; 0 = touching or penetrating)."""
+        c = self._client
+        return any(p.getClosestPoints(uid, other, distance, physicsClientId=c) for other in uids if other != uid)
+
     def overlapping(self, uid: int, uids: Sequence[int]) -> bool:
         """Whether body ``uid`` penetrates any of ``uids`` or the bin."""
-        c = self._client
-        for other in list(uids) + [self._bin_uid]:
-            if other != uid and p.getClosestPoints(uid, other, 0.0, physicsClientId=c):
-                return True
-        return False
-
-    def touches_any(self, uid: int, uids: Sequence[int]) -> bool:
-        """Whether body ``uid`` lies within ``resettle_contact_distance`` of
-        any of ``uids`` (the bin is not asked)."""
-        c, d = self._client, self.settings.resettle_contact_distance
-        return any(p.getClosestPoints(uid, other, d, physicsClientId=c) for other in uids if other != uid)
+        return self.near(uid, list(uids) + [self._bin_uid], 0.0)
 
     def step(self, n: int = 1) -> None:
         for _ in range(int(n)):
@@ -441,7 +437,7 @@ class Simulator:
             uid = self._slot_uid.pop(slot)
             del self._uid_slot[uid]
             rest = list(self._slot_uid.values())
-            supported = self.settle_to_rest and self.touches_any(uid, rest)
+            supported = self.settle_to_rest and self.near(uid, rest, self.settings.resettle_contact_distance)
             self.despawn(uid)
             n_max = self.settings.resettle_max_steps
             if self.settle_to_rest:
