@@ -18,6 +18,7 @@ On disk (``out_dir``)::
     heaps/trial-00007.json            the settled heap of trial 7 (shared by policies)
     log/<policy>/trial-00007.parquet  attempt rows of one trial
     done/<policy>/trial-00007.json    completion record (end reason, or the error)
+    log.parquet                       all log files in one (a cache of :func:`read_run`)
 
 Every file is written atomically (temporary file, then rename) as each trial
 finishes: an interrupted run loses only the trials in flight, and running the
@@ -39,6 +40,7 @@ the per-task overhead of a process pool or dask is paid once per chunk.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import itertools
 import json
 import os
@@ -639,6 +641,65 @@ def _object_set_hash(name: str) -> str | None:
     return load_object_set(name).hash
 
 
+#: The attempt log's nullable columns and their types (from :class:`Attempt`).
+_NULLABLE_TYPES = {f.name: str(f.type).split(" ")[0] for f in fields(Attempt) if "None" in str(f.type)}
+
+#: Schema-metadata key of ``log.parquet`` holding the digest of the listing it was built from.
+_SNAPSHOT_KEY = b"sfo_repro_listing"
+
+
+def _log_table(out: RunDir):
+    """Every attempt row of a run as one arrow table, through the snapshot
+    ``log.parquet``.
+
+    The snapshot is a cache: it records the digest of the listing (relative
+    path, size, modification time) of the per-trial files it was built
+    from, and is rebuilt whenever the listing differs (a trial added, re-run
+    or removed). Reading one file instead of 8,000 takes Table II's load from
+    about 30 s to under a second. When the run directory is not writable the
+    snapshot is skipped, never required.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = sorted((out.root / "log").glob("*/trial-*.parquet"))
+    listing = []
+    for path in files:
+        st = path.stat()
+        listing.append(f"{path.parent.name}/{path.name} {st.st_size} {st.st_mtime_ns}")
+    digest = hashlib.sha256("\n".join(listing).encode()).hexdigest().encode()
+    snapshot = out.root / "log.parquet"
+    if snapshot.exists():
+        try:
+            meta = pq.read_schema(snapshot).metadata or {}
+            if meta.get(_SNAPSHOT_KEY) == digest:
+                return pq.read_table(snapshot)
+        except (OSError, pa.ArrowException):
+            pass  # unreadable: rebuilt below
+    # a trial with no attempt (no grasp at its first step) has no rows
+    tables = [t for t in (pq.read_table(path) for path in files) if t.num_rows]
+    if not tables:
+        return None
+    table = pa.concat_tables(tables, promote_options="default")
+    # a nullable column empty in every file is typed null: give it its declared type, so
+    # the frame's dtypes do not depend on which policies or trials the run holds
+    for name, kind in _NULLABLE_TYPES.items():
+        i = table.schema.get_field_index(name)
+        if i >= 0 and pa.types.is_null(table.schema.field(i).type):
+            table = table.set_column(i, name, table.column(i).cast(pa.float64() if kind == "float" else pa.string()))
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), _SNAPSHOT_KEY: digest})
+    tmp = snapshot.with_name(f".{snapshot.name}.{os.getpid()}.tmp")
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, snapshot)
+    except OSError:
+        pass  # a read-only run directory: no snapshot
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return table
+
+
 def read_run(out_dir: Path | str, policies: Sequence[str] | None = None, n_trials: int | None = None):
     """The attempt log of a run directory as one DataFrame (rows sorted by
     policy, trial, attempt), optionally restricted to some policies and to
@@ -648,20 +709,26 @@ def read_run(out_dir: Path | str, policies: Sequence[str] | None = None, n_trial
     contributes no rows: the attempt log cannot represent it, so the metrics
     do not count it; ``done/<policy>/trial-*.json`` records it with
     ``n_attempts = 0``.
+
+    The per-trial files are concatenated as arrow tables and converted once
+    (cached in ``log.parquet``, see :func:`_log_table`); a column that is
+    empty (null) in some files and numeric in others comes out numeric
+    (NaN for the empty ones), text columns as pandas strings.
     """
     import pandas as pd
 
-    out = RunDir(Path(out_dir))
-    frames = []
-    for path in sorted((out.root / "log").glob("*/trial-*.parquet")):
-        policy = path.parent.name
-        trial = int(path.stem.split("-")[1])
-        if (policies is None or policy in policies) and (n_trials is None or trial < n_trials):
-            frame = pd.read_parquet(path)
-            if len(frame):  # a trial with no attempt (no grasp at its first step) has no rows
-                frames.append(frame)
-    if not frames:
+    table = _log_table(RunDir(Path(out_dir)))
+    if table is None:
         return pd.DataFrame(columns=list(ATTEMPT_COLUMNS))
-    df = pd.concat(frames, ignore_index=True)
+    df = table.to_pandas()
+    keep = np.ones(len(df), bool)
+    if policies is not None:
+        keep &= df["policy"].isin(list(policies)).to_numpy()
+    if n_trials is not None:
+        keep &= (df["trial"] < n_trials).to_numpy()
+    if not keep.all():
+        df = df[keep]
+    if not len(df):
+        return pd.DataFrame(columns=list(ATTEMPT_COLUMNS))
     return df.sort_values(["policy", "trial", "attempt"], kind="stable").reset_index(drop=True)
 

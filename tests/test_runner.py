@@ -249,5 +249,41 @@ def test_stop_after_picks_gives_the_first_attempts_of_the_full_trial(serial_run)
     assert end == "stopped" and part.end_reason.iloc[-1] == "stopped"
     assert part.success.sum() == k and bool(part.success.iloc[-1])
     part = part.drop(columns=list(WALL_TIME_COLUMNS) + ["end_reason"])[list(full.columns)]
-    pd.testing.assert_frame_equal(part.reset_index(drop=True), full.iloc[:len(part)].reset_index(drop=True),
-                                  check_dtype=False)
+    # the rows as read_run types them (an empty min_radius is NaN there, None in the rows)
+    part = part.astype(full.dtypes.to_dict())
+    pd.testing.assert_frame_equal(part.reset_index(drop=True), full.iloc[:len(part)].reset_index(drop=True))
+
+
+def _per_file_log(out):
+    """The specification of read_run: every trial file read by pandas, the
+    non-empty ones concatenated, sorted."""
+    frames = [f for f in (pd.read_parquet(p) for p in sorted(out.glob("log/*/trial-*.parquet"))) if len(f)]
+    df = pd.concat(frames, ignore_index=True)
+    return df.sort_values(["policy", "trial", "attempt"], kind="stable").reset_index(drop=True)
+
+
+def test_read_run_snapshot_equals_the_per_file_log_and_follows_every_change(serial_run, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(serial_run, out)
+    (out / "log.parquet").unlink(missing_ok=True)
+    first = read_run(out)
+    assert (out / "log.parquet").exists()
+    spec = _per_file_log(out)
+    pd.testing.assert_frame_equal(spec.astype(first.dtypes), first, check_exact=True)
+    pd.testing.assert_frame_equal(read_run(out), first, check_exact=True)  # from the snapshot
+    # a trial removed: the snapshot's listing no longer matches, so it is rebuilt
+    gone = sorted(out.glob("log/swap/trial-*.parquet"))[-1]
+    gone.unlink()
+    after = read_run(out)
+    trial = int(gone.stem.split("-")[1])
+    assert not ((after.policy == "swap") & (after.trial == trial)).any()
+    assert len(after) == len(first) - int(((first.policy == "swap") & (first.trial == trial)).sum())
+    # a corrupt snapshot is rebuilt, not trusted
+    (out / "log.parquet").write_bytes(b"not parquet")
+    pd.testing.assert_frame_equal(read_run(out), after, check_exact=True)
+    # filters give the rows of the full log
+    sub = read_run(out, ["markov"], 2)
+    ref = after[(after.policy == "markov") & (after.trial < 2)].reset_index(drop=True)
+    pd.testing.assert_frame_equal(sub, ref, check_exact=True)
