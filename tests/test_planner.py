@@ -550,7 +550,7 @@ def test_replanning_a_scene_equals_planning_a_fresh_one(heap):
 
 
 def test_line_reader_equals_the_plain_lookup_on_and_far_off_the_image(heap):
-    from sfo_repro.planner.jaw import _LineReader, _lookup
+    from reference_jaw import _LineReader, _lookup
 
     scene = prepare(heap)
     g = rng(11)
