@@ -8,11 +8,12 @@ observation and :func:`plan` per mask set (the policies re-plan with new
 masks on an unchanged heap; world points, heights, object pixels, depth
 edges and height gradients are computed once in :func:`prepare`; a
 :func:`plan` call on a prepared scene of a 12-object heap, 120 x 160 pixels,
-one suction cup and one jaw, takes about 13 ms of CPU on the project machine
-(24 ms before the vectorisation passes; 60 simulator scenes measured 14.4 ms
-before the last one, which filters jaw candidates stage by stage and fits the
-mixtures with fewer, larger array operations), :func:`prepare` about 2 ms). The scene caches what re-plans of the same heap
-share: segment statistics and every suction evaluation (a pixel's evaluation
+takes about 3 ms of CPU on the project machine with the compiled suction and
+jaw kernels (session 4; 13 ms with the numpy versions, which
+``tests/reference_suction.py`` and ``tests/reference_jaw.py`` keep as the
+specification the kernels match bit for bit), :func:`prepare` about 2 ms.
+The scene caches what re-plans of the same heap share: segment statistics
+and every suction evaluation of a pixel that could score (a pixel's evaluation
 does not depend on the masks, which only decide where a grasp may be).
 
 Object pixels: a pixel with a valid depth whose world point lies inside the
@@ -55,7 +56,7 @@ from scipy import ndimage
 from sfo_repro.grippers import Gripper, ParallelJaw, SuctionGripper
 from sfo_repro.planner.cem import CemSettings, cross_entropy
 from sfo_repro.planner.jaw import JawSettings, antipodal_seeds, evaluate_jaw
-from sfo_repro.planner.suction import SuctionSettings, evaluate_suction
+from sfo_repro.planner.suction import SuctionSettings, empty_eval, evaluate_into
 from sfo_repro.records import CameraIntrinsics, Grasp, Observation
 
 
@@ -316,18 +317,20 @@ def _segment_of(stats: SegmentStats, pixel) -> int | None:
 
 def _suction_memo(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGripper):
     """The scene's memo of suction evaluations for ``stats`` and ``gripper``:
-    ``(slot, store)``, ``slot`` (H * W,) int row of each pixel in ``store``
-    (-1 = not evaluated), ``store`` the evaluated rows' quality, position and
-    approach. An evaluation does not read the gripper's name, so cups that
-    differ only by name (``suction_a`` and ``suction_b``) share one memo."""
+    ``(cup, done, store)``. ``store`` is a :class:`SuctionEval` with one row
+    per pixel (row ``r W + c`` is pixel ``(r, c)``), ``done`` (H * W,) bool
+    marks the rows evaluated so far, ``cup`` is the gripper without its name:
+    an evaluation does not read the name, so cups that differ only by name
+    (``suction_a`` and ``suction_b``) share one memo."""
     memo = scene._cache.setdefault("suction", {})
     cup = dataclasses.replace(gripper, name="")
     entry = memo.get(cup)
     if entry is None or entry[0] is not stats:
         H, W = scene.shape
-        store = {"quality": np.zeros(0), "position": np.zeros((0, 3)), "approach": np.zeros((0, 3))}
-        entry = memo[cup] = (stats, np.full(H * W, -1, np.int64), store)
-    return entry[1], entry[2]
+        if "pixel_grid" not in scene._cache:
+            scene._cache["pixel_grid"] = np.stack(np.divmod(np.arange(H * W), W), axis=1)
+        entry = memo[cup] = (stats, cup, np.zeros(H * W, bool), empty_eval(scene._cache["pixel_grid"]))
+    return entry[1], entry[2], entry[3]
 
 
 def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[Grasp]:
@@ -339,41 +342,37 @@ def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[G
     n0 = s.cem.n_seed_samples
     pick = pool[rng.choice(pool.size, size=n0, replace=pool.size < n0)]
     seeds = np.stack(np.divmod(pick, W), axis=1).astype(np.float64)
-    evals = []
+    scored = []
     # the rounds, and re-plans of the same heap, revisit pixels: each pixel is evaluated
     # once per scene, segment image and cup (an evaluation depends on its pixel alone, so
-    # its row is the same in any batch; masks only decide which pixels may score)
-    slot, store = _suction_memo(scene, stats, gripper)
+    # its row is the same in any batch; masks only decide which pixels may score), and
+    # only once it may score here
+    cup, done, store = _suction_memo(scene, stats, gripper)
+    allowed_flat = allowed.ravel()
 
     def score(x: np.ndarray) -> np.ndarray:
         px = np.rint(x).astype(np.int64)
         inside = (px[:, 0] >= 0) & (px[:, 0] < H) & (px[:, 1] >= 0) & (px[:, 1] < W)
-        px = np.minimum(np.maximum(px, 0), [H - 1, W - 1])
-        ok = inside & allowed[px[:, 0], px[:, 1]]
-        key = px[:, 0] * W + px[:, 1]
-        new = np.unique(key[slot[key] < 0])
-        if new.size:
-            ev = evaluate_suction(scene, stats, gripper, np.stack(np.divmod(new, W), axis=1), s.suction)
-            slot[new] = len(store["quality"]) + np.arange(new.size)
-            for name in store:
-                store[name] = np.concatenate([store[name], getattr(ev, name)])
-        at = slot[key]
-        q = np.where(ok, store["quality"][at], 0.0)
-        evals.append((q, px, store["position"][at], store["approach"][at]))
+        key = np.minimum(np.maximum(px[:, 0], 0), H - 1) * W + np.minimum(np.maximum(px[:, 1], 0), W - 1)
+        ok = inside & allowed_flat[key]
+        new = key[ok]
+        evaluate_into(scene, stats, cup, store.pixel[new], new, done, store, s.suction)  # one pass, the new rows
+        q = np.zeros(len(key))
+        q[ok] = store.quality[new]
+        scored.append((q, key))
         return q
 
     cross_entropy(seeds, score, np.array([1.0, 1.0]), rng, s.cem)
-    q = np.concatenate([e[0] for e in evals])
-    pix = np.concatenate([e[1] for e in evals])
-    pos = np.concatenate([e[2] for e in evals])
-    app = np.concatenate([e[3] for e in evals])
+    q = np.concatenate([e[0] for e in scored])
+    key = np.concatenate([e[1] for e in scored])
     valid = np.flatnonzero(q > 0)
     order = valid[np.argsort(-q[valid], kind="stable")]
     out = []
-    for i in _dedup(pix, order, s.dedup_radius, s.max_candidates):
-        px = (int(pix[i, 0]), int(pix[i, 1]))
-        out.append(Grasp(gripper=gripper.name, position=tuple(float(v) for v in pos[i]),
-                         approach=tuple(float(v) for v in app[i]), quality=float(q[i]), pixel=px,
+    for i in _dedup(store.pixel[key], order, s.dedup_radius, s.max_candidates):
+        k = key[i]
+        px = (int(k // W), int(k % W))
+        out.append(Grasp(gripper=gripper.name, position=tuple(float(v) for v in store.position[k]),
+                         approach=tuple(float(v) for v in store.approach[k]), quality=float(q[i]), pixel=px,
                          segment=_segment_of(stats, px)))
     return out
 

@@ -1,5 +1,5 @@
-"""Analytic suction quality (a Dex-Net 3.0 / 4.0 stand-in), vectorised over
-candidate pixels.
+"""Analytic suction quality (a Dex-Net 3.0 / 4.0 stand-in), compiled loops
+over candidate pixels.
 
 For a candidate pixel with world point ``p``:
 
@@ -40,17 +40,43 @@ horizontal distance of ``p`` to its segment's centroid and ``k r_seg`` the
 segment's size (see :class:`sfo_repro.planner.core.SegmentStats`),
 ``sigma`` the projected ring's stretch and ``sigma_max = cup.seal_tolerance``.
 Each factor and ``q`` lie in [0, 1]; rejected discs get ``q = 0``.
+
+Implementation
+--------------
+A compiled kernel (:func:`_suction_rows`, through :func:`sfo_repro.jit.kernel`)
+walks the candidates one at a time and stops each at its first rejection;
+numpy's ``arccos`` turns the fitted normals into angles and a second kernel
+(:func:`_seal_quality`) multiplies the factors. The specification is the
+numpy evaluation this replaced, kept in ``tests/reference_suction.py``; the
+kernels repeat its arithmetic operation for operation, and on cameras whose
+rotation is axis-aligned (the simulator's, the tests') every field agrees bit
+for bit:
+
+* the plane fit's sums run in numpy's pairwise order (:func:`_pairwise`)
+  over the disc's whole offset list (zeros off the disc), so the covariance
+  has numpy's bits. That matters: on a planar face the smallest eigenvalue
+  is rounding noise of the covariance (depths are float32), which another
+  summation order changes by tens of per cent. The eigen-decomposition is
+  ``np.linalg.eigh`` per disc (LAPACK ``syevd``, as numpy's);
+* ``arccos`` stays numpy's (its SIMD version differs from libm's in the last
+  bit);
+* the ring and its springs repeat :func:`sfo_repro.contact.ring_offsets` and
+  :func:`~sfo_repro.contact.suction_stretch` (which the simulator keeps
+  using; the tests check that the two agree), the centroid factor
+  :meth:`~sfo_repro.planner.core.SegmentStats.centroid_term`;
+* with a tilted camera the products with its rotation are summed in loop
+  order, where numpy's matmul (BLAS) may fuse them: agreement to ~1e-12.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from sfo_repro.contact import ring_offsets, suction_stretch
 from sfo_repro.grippers import SuctionGripper
+from sfo_repro.jit import kernel
 
 if TYPE_CHECKING:  # pragma: no cover
     from sfo_repro.planner.core import PlannerScene, SegmentStats
@@ -70,7 +96,7 @@ class SuctionSettings:
         a cup on a 45 deg face tends to slide off).
     min_disc_points : a disc with fewer valid points has no reliable plane.
     seal_iterations : fixed-point steps of the ring's projection along the
-        approach (3; see :func:`project_along`).
+        approach (3; see the module docstring).
     """
 
     planarity_scale: float = 0.002
@@ -100,9 +126,6 @@ class SuctionEval:
     stretch: np.ndarray
 
 
-_EYE_EVALS, _EYE_EVECS = np.linalg.eigh(np.eye(3))
-
-
 def disc_offsets(scene: PlannerScene, gripper: SuctionGripper) -> np.ndarray:
     """(m, 2) int pixel offsets that cover the cup's disc at the smallest
     object depth of the scene (the largest the disc can look)."""
@@ -114,196 +137,394 @@ def disc_offsets(scene: PlannerScene, gripper: SuctionGripper) -> np.ndarray:
     return np.stack([dr[keep], dc[keep]], axis=1)
 
 
-def _disc_maps(scene: PlannerScene, offsets: np.ndarray) -> tuple[dict, int, np.ndarray]:
-    """Flat copies of the scene's x, y, z points (NaN border), object mask
-    (False border) and an ``inside`` mask (True on the image), padded by the
-    disc's radius ``R`` (cached on the scene per radius); returns them, ``R``
-    and the disc's offsets as flat steps in them."""
-    R = int(np.abs(offsets).max()) if offsets.size else 0
-    H, W = scene.shape
-    key = ("disc_maps", R)
-    if key not in scene._cache:
-        def padded(image, fill):
-            out = np.full((H + 2 * R, W + 2 * R), fill, dtype=image.dtype)
-            out[R:R + H, R:R + W] = image
-            return out.ravel()
-
-        pad = {k: padded(scene.points[..., i], np.nan) for i, k in enumerate("xyz")}
-        pad["object"] = padded(scene.object, False)
-        pad["inside"] = padded(np.ones((H, W), bool), False)
-        scene._cache[key] = pad
-    return scene._cache[key], R, offsets[:, 0] * (W + 2 * R) + offsets[:, 1]
-
-
 def evaluate_suction(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGripper, pixels: np.ndarray,
                      settings: SuctionSettings = SuctionSettings()) -> SuctionEval:
     """Score suction contacts at integer pixels.
 
     pixels : (n, 2) int (row, col), each an object pixel (the caller ensures it).
+        Negative indices count from the end, as numpy's do (for the contact
+        point, its depth and label; the disc is placed at the given pixel);
+        others off the image raise ``IndexError``.
     Returns a :class:`SuctionEval`; the formula is in the module docstring.
+    Every row depends on its own pixel alone.
     """
-    pixels = np.asarray(pixels, np.int64).reshape(-1, 2)
-    H, W = scene.object.shape
-    key = ("disc_offsets", gripper.cup_diameter)
-    if key not in scene._cache:
-        scene._cache[key] = disc_offsets(scene, gripper)
-    offsets = scene._cache[key]
-    on_image = pixels.size and pixels.min() >= 0 and pixels[:, 0].max() < H and pixels[:, 1].max() < W
-    if on_image:
-        # the disc's pixels index maps padded by the disc's radius (off the image they
-        # read NaN points, no object and ``inside`` False; every use is masked by it)
-        pad, R, off_flat = _disc_maps(scene, offsets)
-        flat = ((pixels[:, 0] + R) * (W + 2 * R) + pixels[:, 1] + R)[:, None] + off_flat[None, :]  # (n, m)
-        inside = pad["inside"][flat]
-        px, py, pz = (pad[k][flat] for k in "xyz")
-        blocked = ~pad["object"][flat]  # floor, background, no depth or off the image
-    else:
-        rr = pixels[:, 0:1] + offsets[None, :, 0]
-        cc = pixels[:, 1:2] + offsets[None, :, 1]
-        inside = (rr >= 0) & (rr < H) & (cc >= 0) & (cc < W)
-        flat = np.minimum(np.maximum(rr, 0), H - 1) * W + np.minimum(np.maximum(cc, 0), W - 1)  # (n, m)
-        px, py, pz = (scene.flat("points", k)[flat] for k in range(3))
-        blocked = ~scene.object.ravel()[flat]  # floor, background or no depth
-    centre = scene.points[pixels[:, 0], pixels[:, 1]]  # (n, 3)
-    radius = 0.5 * gripper.cup_diameter
-    dx, dy = px - centre[:, 0:1], py - centre[:, 1:2]
-    with np.errstate(invalid="ignore"):
-        in_disc = inside & (dx * dx + dy * dy <= radius * radius)
-    # the cup's footprint in pixels at the contact depth: where the floor next to an
-    # edge is occluded, no floor point falls in the metric disc, but these pixels show it
-    f = max(scene.intrinsics.fx, scene.intrinsics.fy)
-    radius_px = radius * f / scene.depth[pixels[:, 0], pixels[:, 1]]
-    near_px = (offsets[None, :, 0] ** 2 + offsets[None, :, 1] ** 2) <= (radius_px[:, None] ** 2)
-    off_image = (~inside & near_px).any(axis=1)
-    over_edge = (inside & (in_disc | near_px) & blocked).any(axis=1)
-    count = in_disc.sum(axis=1)
-    ok = ~(off_image | over_edge) & (count >= settings.min_disc_points)
-
-    # the plane fit, on the accepted rows only (every step is per row, so their numbers
-    # are those of a fit over all rows); rejected rows get the identity's decomposition
-    evals = np.repeat(_EYE_EVALS[None], len(pixels), axis=0)
-    evecs = np.repeat(_EYE_EVECS[None], len(pixels), axis=0)
-    fit = np.flatnonzero(ok)
-    if fit.size:
-        d_in, c_fit = in_disc[fit], centre[fit]
-        safe = np.maximum(count[fit], 1).astype(np.float64)
-        x = np.where(d_in, dx[fit], 0.0)
-        y = np.where(d_in, dy[fit], 0.0)
-        z = np.where(d_in, pz[fit] - c_fit[:, 2:3], 0.0)
-        mx, my, mz = x.sum(1) / safe, y.sum(1) / safe, z.sum(1) / safe
-        cov = np.empty((fit.size, 3, 3))
-        for i, (a, ma) in enumerate(((x, mx), (y, my), (z, mz))):
-            for j, (b, mb) in enumerate(((x, mx), (y, my), (z, mz))):
-                if j >= i:
-                    cov[:, i, j] = cov[:, j, i] = (a * b).sum(1) / safe - ma * mb
-        evals[fit], evecs[fit] = np.linalg.eigh(cov)
-    normal = evecs[:, :, 0]
-    normal = normal * np.where(normal[:, 2] < 0, -1.0, 1.0)[:, None]
-    rms = np.where(ok, np.sqrt(np.maximum(evals[:, 0], 0.0)), np.inf)
-    angle = np.arccos(np.minimum(np.maximum(normal[:, 2], -1.0), 1.0))
-
-    q_plan = np.minimum(np.maximum(1.0 - rms / settings.planarity_scale, 0.0), 1.0)
-    q_angle = np.minimum(np.maximum(1.0 - angle / settings.max_approach_angle, 0.0), 1.0)
-    approach = -normal
-    stretch = np.full(len(pixels), np.inf)
-    if ok.any():
-        idx = np.flatnonzero(ok)
-        ring = ring_offsets(approach[idx], gripper) + centre[idx, None, :]  # (k, N, 3)
-        projected, ri, ci, on = project_along(scene, ring, approach[idx], settings.seal_iterations)
-        r_on, c_on = np.minimum(np.maximum(ri, 0), H - 1), np.minimum(np.maximum(ci, 0), W - 1)
-        label = np.where(on, stats.labels[r_on, c_on], -2)
-        own = stats.labels[pixels[idx, 0], pixels[idx, 1]]
-        hole = (label != own[:, None]).any(axis=1)
-        with np.errstate(invalid="ignore"):
-            sig = suction_stretch(centre[idx], projected, approach[idx], gripper)
-        stretch[idx] = np.where(hole | ~np.isfinite(sig), np.inf, sig)
-    ok &= stretch <= gripper.seal_tolerance
-    q_seal = np.minimum(np.maximum(1.0 - stretch / gripper.seal_tolerance, 0.0), 1.0)
-
-    q_centroid = stats.centroid_term(pixels, centre[:, :2])
-    quality = np.where(ok, q_plan * q_angle * q_centroid * q_seal, 0.0)
-    return SuctionEval(quality=quality, pixel=pixels, position=centre, approach=approach, rms=rms, angle=angle,
-                       stretch=stretch)
+    pixels = np.ascontiguousarray(np.asarray(pixels, np.int64).reshape(-1, 2))
+    n = len(pixels)
+    out = empty_eval(pixels)
+    evaluate_into(scene, stats, gripper, pixels, np.arange(n), np.zeros(n, bool), out, settings)
+    return out
 
 
-def _bilinear(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, quad: np.ndarray | None = None) -> np.ndarray:
-    """Bilinear interpolation of an (H, W) image at float pixel coordinates
-    (pixel centres at integers); NaN off the image or next to a NaN pixel.
+def empty_eval(pixels: np.ndarray) -> SuctionEval:
+    """A :class:`SuctionEval` of uninitialised rows for (n, 2) int ``pixels``,
+    for :func:`evaluate_into` to fill."""
+    n = len(pixels)
+    return SuctionEval(quality=np.empty(n), pixel=pixels, position=np.empty((n, 3)), approach=np.empty((n, 3)),
+                       rms=np.empty(n), angle=np.empty(n), stretch=np.empty(n))
 
-    quad : optional :func:`_quad` of ``image`` (cached by the caller).
+
+def evaluate_into(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGripper, pixels: np.ndarray,
+                  dest: np.ndarray, done: np.ndarray, out: SuctionEval,
+                  settings: SuctionSettings = SuctionSettings()) -> None:
+    """Evaluate ``pixels[i]`` into row ``dest[i]`` of ``out``'s arrays unless
+    ``done[dest[i]]``; ``done`` is set there. One pass over the candidates
+    (see the module docstring's implementation notes).
+
+    pixels : (n, 2) int64 C-contiguous (as for :func:`evaluate_suction`).
+    dest : (n,) int64 rows of ``out``. done : bool, one per row of ``out``
+        (a row that repeats in ``dest`` is evaluated once).
+    ``out.pixel`` is not written. Raises ``IndexError`` before evaluating
+    anything when a pixel is off the image.
     """
-    H, W = image.shape
-    r0, c0 = np.floor(rows), np.floor(cols)
-    fr, fc = rows - r0, cols - c0
-    # cells are indexed in the image bordered by one NaN pixel: a cell that leaves the image
-    # holds a NaN corner, so its value is NaN without an inside test (0 * NaN is NaN); far
-    # positions and NaN (fmax sends NaN to the lower bound) clamp onto that border
-    i = np.fmin(np.fmax(r0, -1.0), H - 1).astype(np.intp)
-    j = np.fmin(np.fmax(c0, -1.0), W - 1).astype(np.intp)
-    i *= W + 1
-    i += j
-    i += W + 2
-    q = (quad if quad is not None else _quad(image))[i]  # the cell's four corners, one gather
-    gr, gc = 1 - fr, 1 - fc
-    return gr * gc * q[..., 0] + gr * fc * q[..., 1] + fr * gc * q[..., 2] + fr * fc * q[..., 3]
+    cup, offsets, ring, rot, origin, points, depth_pad, obj = _cup_constants(scene, gripper, settings)
+    labels = np.ascontiguousarray(stats.labels, np.int64).reshape(-1)
+    centroid = np.ascontiguousarray(stats.centroid, np.float64)
+    size = np.ascontiguousarray(stats.size, np.float64)
+    fitted, q_centroid = np.empty(len(pixels), np.int64), np.empty(len(pixels))
+    bad, n_fit = _suction_rows(pixels, np.ascontiguousarray(dest, np.int64), done, cup, offsets, ring, rot, origin,
+                               points, depth_pad, obj, labels, centroid, size, out.quality, out.position,
+                               out.approach, out.rms, out.angle, out.stretch, fitted, q_centroid)
+    if bad >= 0:
+        H, W = scene.shape
+        raise IndexError(f"pixel {tuple(pixels[bad])} is off the {H} x {W} image")
+    if n_fit:
+        # numpy's arccos (its SIMD one, which libm does not reproduce bit for bit)
+        rows = fitted[:n_fit]
+        out.angle[rows] = np.arccos(out.angle[rows])
+        _seal_quality(rows, q_centroid, cup.planarity_scale, cup.max_angle, cup.seal_tolerance, out.quality, out.rms,
+                      out.angle, out.stretch)
 
 
-def _quad(image: np.ndarray) -> np.ndarray:
-    """((H + 1) (W + 1), 4) the corners (i, j), (i, j + 1), (i + 1, j),
-    (i + 1, j + 1) of every cell ``(i + 1) (W + 1) + j + 1``, i in [-1, H - 1],
-    j in [-1, W - 1], of the image bordered by NaN (a cell with a corner off
-    the image holds NaN there)."""
-    H, W = image.shape
-    p = np.full((H + 2, W + 2), np.nan)
-    p[1:-1, 1:-1] = image
-    return np.stack([p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]], axis=-1).reshape(-1, 4)
+class _Cup(NamedTuple):
+    """The kernel's scalars: the camera's intrinsics, the cup, the settings
+    and a rejected row's approach and angle (see :func:`_cup_constants`)."""
+
+    radius: float
+    radius_sq: float
+    focal: float
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    planarity_scale: float
+    max_angle: float
+    seal_tolerance: float
+    perimeter_rest: float
+    cone_rest: float
+    cone_height: float
+    rejected_approach_x: float
+    rejected_approach_y: float
+    rejected_approach_z: float
+    rejected_angle: float
+    min_disc_points: int
+    iterations: int
 
 
-def project_along(scene: PlannerScene, points: np.ndarray, approach: np.ndarray,
-                  iterations: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Project world points on the observed surface along their approach.
-
-    points : (k, N, 3) float64 world points, metres (the ring about each axis).
-    approach : (k, 3) unit approach of each ring (into the surface).
-    Returns ``(projected, rows, cols, on)``: (k, N, 3) the points ``x + t a``
-    whose camera depth equals the bilinear depth image at their projection
-    (NaN where the image has no depth there), and (k, N) int the nearest
-    pixel of each, with (k, N) bool ``on`` = inside the image.
-
-    The fixed-point step ``t += (D - z) / a_z`` (``D`` interpolated depth,
-    ``z`` and ``a_z`` the point's camera depth and the approach's camera-z
-    component) converges when the surface is steeper to the camera than to
-    the approach; the ring starts on the disc's fitted plane, so on a planar
-    surface it is already there.
-    """
+def _cup_constants(scene: PlannerScene, gripper: SuctionGripper, settings: SuctionSettings) -> tuple:
+    """The kernel's scene and cup inputs, computed once per scene, cup and
+    settings: ``(cup, offsets, ring, rotation, origin, points, depth_pad,
+    object)`` with ``cup`` a :class:`_Cup`, (m, 2) int64 disc offsets
+    (:func:`disc_offsets`), (2, N) the ring's cosines and sines, the
+    camera-to-world rotation (3, 3) and origin (3,), the (H W, 3) world
+    points, the (H + 2, W + 2) depth bordered by NaN and the (H W,) object
+    mask."""
+    key = ("suction_kernel", gripper, settings)
+    cached = scene._cache.get(key)
+    if cached is not None:
+        return cached
+    okey = ("disc_offsets", gripper.cup_diameter)
+    if okey not in scene._cache:
+        scene._cache[okey] = disc_offsets(scene, gripper)
+    offsets = np.ascontiguousarray(scene._cache[okey], np.int64)
     intr = scene.intrinsics
-    R, t0 = scene.camera_pose[:3, :3], scene.camera_pose[:3, 3]
-    a_cam = np.asarray(approach, np.float64) @ R  # (k, 3) approach in camera axes
-    # floor on a_z: an approach nearly across the optical axis would make huge steps
-    rate = np.maximum(a_cam[:, 2:3], 0.2)
-    x = np.asarray(points, np.float64).copy()
-    depth_img = scene.depth
-    if "depth_quad" not in scene._cache:
-        scene._cache["depth_quad"] = _quad(depth_img)
-    quad = scene._cache["depth_quad"]
+    # each constant by the numpy code's expression (contact.py, the reference), for its bits
+    radius = 0.5 * gripper.cup_diameter
+    n = int(gripper.ring_points)
+    h = gripper.cone_height_ratio * gripper.cup_diameter
+    ang = 2 * np.pi * np.arange(n) / n
+    ring = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)]))
+    _, evecs = np.linalg.eigh(np.eye(3))  # a rejected row keeps the identity's decomposition
+    normal = evecs[:, 0] * (-1.0 if evecs[2, 0] < 0 else 1.0)
+    cup = _Cup(
+        radius=radius, radius_sq=radius * radius, focal=float(max(intr.fx, intr.fy)), fx=float(intr.fx),
+        fy=float(intr.fy), cx=float(intr.cx), cy=float(intr.cy), planarity_scale=float(settings.planarity_scale),
+        max_angle=float(settings.max_approach_angle), seal_tolerance=float(gripper.seal_tolerance),
+        perimeter_rest=float(2 * radius * np.sin(np.pi / n)), cone_rest=float(np.hypot(radius, h)), cone_height=h,
+        rejected_approach_x=float(-normal[0]), rejected_approach_y=float(-normal[1]),
+        rejected_approach_z=float(-normal[2]),
+        rejected_angle=float(np.arccos(np.minimum(np.maximum(normal[2], -1.0), 1.0))),
+        min_disc_points=int(settings.min_disc_points), iterations=max(1, int(settings.seal_iterations)))
+    pose = np.asarray(scene.camera_pose, np.float64)
+    out = (cup, offsets, ring, np.ascontiguousarray(pose[:3, :3]), np.ascontiguousarray(pose[:3, 3]),
+           np.ascontiguousarray(scene.points, np.float64).reshape(-1, 3), scene.padded("depth", np.nan, 1),
+           scene.flat("object"))
+    scene._cache[key] = out
+    return out
 
-    def to_camera(x):  # (x - t0) @ R as one (k N, 3) product: the same numbers, one BLAS call
-        return ((x - t0).reshape(-1, 3) @ R).reshape(x.shape)
 
-    for _ in range(max(1, int(iterations))):
-        cam = to_camera(x)
-        z = cam[..., 2]
-        cols = intr.fx * cam[..., 0] / z + intr.cx
-        rows = intr.fy * cam[..., 1] / z + intr.cy
-        d = _bilinear(depth_img, rows, cols, quad)
-        x = x + ((d - z) / rate)[..., None] * approach[:, None, :]
-    cam = to_camera(x)
-    with np.errstate(invalid="ignore"):
-        cols = intr.fx * cam[..., 0] / cam[..., 2] + intr.cx
-        rows = intr.fy * cam[..., 1] / cam[..., 2] + intr.cy
-    H, W = depth_img.shape
-    fin = np.isfinite(rows) & np.isfinite(cols)
-    ri = np.rint(np.where(fin, rows, -1)).astype(np.intp)
-    ci = np.rint(np.where(fin, cols, -1)).astype(np.intp)
-    on = fin & (ri >= 0) & (ri < H) & (ci >= 0) & (ci < W)
-    return x, ri, ci, on
+# --- the kernels -----------------------------------------------------------------------------
+
+
+@kernel
+def _pairwise(a, b, n):
+    """``sum(a[k] * b[k] for k < n)`` in numpy's pairwise order
+    (``numpy/_core/src/umath/loops_utils.h.src``: eight accumulators up to 128
+    terms, halves rounded down to a multiple of 8 above), so that the sum of
+    the same products has numpy's bits; ``b`` all ones gives ``a.sum()``
+    (``x * 1.0`` is exact)."""
+    if n < 8:
+        res = 0.0
+        for k in range(n):
+            res += a[k] * b[k]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]
+        r4, r5, r6, r7 = a[4] * b[4], a[5] * b[5], a[6] * b[6], a[7] * b[7]
+        i = 8
+        while i < n - n % 8:
+            r0 += a[i] * b[i]
+            r1 += a[i + 1] * b[i + 1]
+            r2 += a[i + 2] * b[i + 2]
+            r3 += a[i + 3] * b[i + 3]
+            r4 += a[i + 4] * b[i + 4]
+            r5 += a[i + 5] * b[i + 5]
+            r6 += a[i + 6] * b[i + 6]
+            r7 += a[i + 7] * b[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[i] * b[i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, b, n2) + _pairwise(a[n2:], b[n2:], n - n2)
+
+
+@kernel
+def _clip01(v):
+    """``np.minimum(np.maximum(v, 0), 1)`` (NaN stays NaN)."""
+    if v != v:
+        return v
+    return min(max(v, 0.0), 1.0)
+
+
+@kernel
+def _bilinear(pad, row, col):
+    """Bilinear interpolation of the image bordered by one NaN pixel, ``pad``
+    (H + 2, W + 2), at the float pixel ``(row, col)`` of the image (centres
+    at integers): NaN off the image, next to a NaN pixel, or at a NaN
+    position (the reference's cell lookup, one cell at a time)."""
+    H, W = pad.shape[0] - 2, pad.shape[1] - 2
+    r0, c0 = np.floor(row), np.floor(col)
+    fr, fc = row - r0, col - c0
+    i = r0 if r0 >= -1.0 else -1.0  # NaN clamps onto the border, as np.fmax does
+    j = c0 if c0 >= -1.0 else -1.0
+    i = int(min(i, H - 1.0)) + 1
+    j = int(min(j, W - 1.0)) + 1
+    gr, gc = 1 - fr, 1 - fc
+    return gr * gc * pad[i, j] + gr * fc * pad[i, j + 1] + fr * gc * pad[i + 1, j] + fr * fc * pad[i + 1, j + 1]
+
+
+@kernel
+def _to_camera(x0, x1, x2, rot, origin):
+    """Camera coordinates ``(x - t) @ R`` of a world point (R, t: the camera's
+    pose)."""
+    e0, e1, e2 = x0 - origin[0], x1 - origin[1], x2 - origin[2]
+    return (e0 * rot[0, 0] + e1 * rot[1, 0] + e2 * rot[2, 0],
+            e0 * rot[0, 1] + e1 * rot[1, 1] + e2 * rot[2, 1],
+            e0 * rot[0, 2] + e1 * rot[1, 2] + e2 * rot[2, 2])
+
+
+@kernel
+def _disc(r, c, px, py, pz, radius_px, cup, offsets, points, obj, W, H, xs, ys, zs):
+    """The disc of the contact pixel ``(r, c)`` (world point ``p``): fills
+    ``xs, ys, zs`` (m,) with the disc points' offsets from ``p`` (0 off the
+    disc) and returns their count, or -1 when the disc or the pixel
+    footprint of radius ``radius_px`` runs off the image or holds a
+    non-object pixel (stops there)."""
+    count = 0
+    near_sq = radius_px * radius_px
+    for k in range(offsets.shape[0]):
+        dr, dc = offsets[k, 0], offsets[k, 1]
+        near = dr * dr + dc * dc <= near_sq  # False for a NaN radius
+        xs[k], ys[k], zs[k] = 0.0, 0.0, 0.0
+        rr, cc = r + dr, c + dc
+        if rr < 0 or rr >= H or cc < 0 or cc >= W:
+            if near:
+                return -1
+            continue
+        q = rr * W + cc
+        dx, dy = points[q, 0] - px, points[q, 1] - py
+        in_disc = dx * dx + dy * dy <= cup.radius_sq  # False for NaN
+        if (in_disc or near) and not obj[q]:
+            return -1
+        if in_disc:
+            xs[k], ys[k], zs[k] = dx, dy, points[q, 2] - pz
+            count += 1
+    return count
+
+
+@kernel
+def _plane_fit(xs, ys, zs, count, ones, cov):
+    """Smallest principal axis of the disc's points: ``(e, n)`` the smallest
+    eigenvalue of their covariance (formed as the reference does, sums in
+    numpy's order) and its unit eigenvector, from ``np.linalg.eigh``."""
+    m = xs.shape[0]
+    safe = float(max(count, 1))
+    mx, my, mz = _pairwise(xs, ones, m) / safe, _pairwise(ys, ones, m) / safe, _pairwise(zs, ones, m) / safe
+    cov[0, 0] = _pairwise(xs, xs, m) / safe - mx * mx
+    cov[0, 1] = cov[1, 0] = _pairwise(xs, ys, m) / safe - mx * my
+    cov[0, 2] = cov[2, 0] = _pairwise(xs, zs, m) / safe - mx * mz
+    cov[1, 1] = _pairwise(ys, ys, m) / safe - my * my
+    cov[1, 2] = cov[2, 1] = _pairwise(ys, zs, m) / safe - my * mz
+    cov[2, 2] = _pairwise(zs, zs, m) / safe - mz * mz
+    evals, evecs = np.linalg.eigh(cov)
+    return evals[0], evecs[:, 0]
+
+
+@kernel
+def _ring_points(c0, c1, c2, a0, a1, a2, ring_cs, radius, ring):
+    """``contact.ring_offsets(a) + c`` into ``ring`` (N, 3): the cup's ring
+    about the unit approach ``a`` through ``c``."""
+    if abs(a0) >= 0.9:  # contact.perpendicular_basis
+        h0, h1, h2 = 0.0, 1.0, 0.0
+    else:
+        h0, h1, h2 = 1.0, 0.0, 0.0
+    u0, u1, u2 = h1 * a2 - h2 * a1, h2 * a0 - h0 * a2, h0 * a1 - h1 * a0
+    un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    u0, u1, u2 = u0 / un, u1 / un, u2 / un
+    v0, v1, v2 = a1 * u2 - a2 * u1, a2 * u0 - a0 * u2, a0 * u1 - a1 * u0
+    for j in range(ring.shape[0]):
+        cs, sn = ring_cs[0, j], ring_cs[1, j]
+        ring[j, 0] = radius * (cs * u0 + sn * v0) + c0
+        ring[j, 1] = radius * (cs * u1 + sn * v1) + c1
+        ring[j, 2] = radius * (cs * u2 + sn * v2) + c2
+
+
+@kernel
+def _project_ring(ring, a0, a1, a2, cup, rot, origin, depth_pad, labels, own):
+    """Move the ring's points along the approach onto the observed surface
+    (``cup.iterations`` steps ``t += (D - z) / max(a_z, 0.2)``, ``D`` the
+    bilinear depth at the point's projection, ``z`` its camera depth, ``a_z``
+    the approach's camera z), in place; returns whether the ring has a hole
+    (a projected point off the image, without depth, or on a pixel whose
+    label is not ``own``)."""
+    H, W = depth_pad.shape[0] - 2, depth_pad.shape[1] - 2
+    N = ring.shape[0]
+    rate = a0 * rot[0, 2] + a1 * rot[1, 2] + a2 * rot[2, 2]
+    rate = rate if rate >= 0.2 else 0.2  # an approach nearly across the optical axis would make huge steps
+    for _ in range(cup.iterations):  # points inner: their independent steps overlap
+        for j in range(N):
+            c0, c1, z = _to_camera(ring[j, 0], ring[j, 1], ring[j, 2], rot, origin)
+            t = (_bilinear(depth_pad, cup.fy * c1 / z + cup.cy, cup.fx * c0 / z + cup.cx) - z) / rate
+            ring[j, 0], ring[j, 1], ring[j, 2] = ring[j, 0] + t * a0, ring[j, 1] + t * a1, ring[j, 2] + t * a2
+    hole = False
+    for j in range(N):
+        c0, c1, z = _to_camera(ring[j, 0], ring[j, 1], ring[j, 2], rot, origin)
+        col, row = cup.fx * c0 / z + cup.cx, cup.fy * c1 / z + cup.cy
+        if not (np.isfinite(row) and np.isfinite(col)):
+            return True
+        ri, ci = np.rint(row), np.rint(col)
+        if ri < 0 or ri >= H or ci < 0 or ci >= W or labels[int(ri) * W + int(ci)] != own:
+            hole = True
+    return hole
+
+
+@kernel
+def _ring_stretch(c0, c1, c2, a0, a1, a2, ring, cup):
+    """``contact.suction_stretch`` of the contacts ``ring`` (N, 3) about the
+    axis contact ``c`` and approach ``a``, with inf for its NaN."""
+    N = ring.shape[0]
+    ap0, ap1, ap2 = c0 - a0 * cup.cone_height, c1 - a1 * cup.cone_height, c2 - a2 * cup.cone_height
+    sig = 0.0
+    for j in range(N):
+        k = j + 1 if j + 1 < N else 0
+        e0, e1, e2 = ring[k, 0] - ring[j, 0], ring[k, 1] - ring[j, 1], ring[k, 2] - ring[j, 2]
+        perimeter = abs(np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / cup.perimeter_rest - 1)
+        e0, e1, e2 = ring[j, 0] - ap0, ring[j, 1] - ap1, ring[j, 2] - ap2
+        cone = abs(np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / cup.cone_rest - 1)
+        if not (perimeter <= np.inf and cone <= np.inf):  # NaN
+            return np.inf
+        sig = max(sig, perimeter, cone)
+    return sig
+
+
+@kernel
+def _centroid_factor(x, y, label, centroid, size):
+    """``SegmentStats.centroid_term`` of a contact at world ``(x, y)`` whose
+    pixel has ``label``: ``clip(1 - d / size, 0, 1)``, 0 without a label."""
+    if label < 0 or size.shape[0] == 0:
+        return 0.0
+    dx, dy = x - centroid[label, 0], y - centroid[label, 1]
+    q = _clip01(1.0 - np.sqrt(dx * dx + dy * dy) / size[label])
+    return q if np.isfinite(q) else 0.0
+
+
+@kernel
+def _suction_rows(pixels, dest, done, cup, offsets, ring_cs, rot, origin, points, depth_pad, obj, labels, centroid,
+                  size, quality, position, approach, rms, angle, stretch, fitted, q_centroid):
+    """The module docstring's evaluation of ``pixels[i]`` into row ``dest[i]``
+    of the outputs, for the rows not ``done`` (see :func:`evaluate_into`),
+    up to the quality: each candidate stops at its first rejection; a row
+    that reaches the plane fit gets ``angle`` = the clipped ``n_z`` (the
+    caller takes its arccos) and is listed in ``fitted``, its centroid
+    factor in ``q_centroid`` at the same index. Returns
+    ``(bad, n_fit)``: -1 or the index of the first pixel off the image (then
+    nothing is evaluated), and the number of fitted rows."""
+    H, W = depth_pad.shape[0] - 2, depth_pad.shape[1] - 2
+    for i in range(pixels.shape[0]):
+        if pixels[i, 0] < -H or pixels[i, 0] >= H or pixels[i, 1] < -W or pixels[i, 1] >= W:
+            return i, 0
+    m = offsets.shape[0]
+    xs, ys, zs, ones = np.empty(m), np.empty(m), np.empty(m), np.ones(m)
+    cov = np.empty((3, 3))
+    ring = np.empty((ring_cs.shape[1], 3))
+    n_fit = 0
+    for i in range(pixels.shape[0]):
+        row = dest[i]
+        if done[row]:
+            continue
+        done[row] = True
+        r, c = pixels[i, 0], pixels[i, 1]
+        p = (r + H if r < 0 else r) * W + (c + W if c < 0 else c)  # negative indices wrap, as numpy's
+        px, py, pz = points[p, 0], points[p, 1], points[p, 2]
+        position[row, 0], position[row, 1], position[row, 2] = px, py, pz
+        quality[row], rms[row], stretch[row], angle[row] = 0.0, np.inf, np.inf, cup.rejected_angle
+        approach[row, 0] = cup.rejected_approach_x
+        approach[row, 1] = cup.rejected_approach_y
+        approach[row, 2] = cup.rejected_approach_z
+
+        radius_px = cup.radius * cup.focal / depth_pad[p // W + 1, p % W + 1]
+        count = _disc(r, c, px, py, pz, radius_px, cup, offsets, points, obj, W, H, xs, ys, zs)
+        if count < cup.min_disc_points:  # including -1, rejected
+            continue
+        e, normal = _plane_fit(xs, ys, zs, count, ones, cov)
+        flip = -1.0 if normal[2] < 0 else 1.0  # toward the camera
+        a0, a1, a2 = -(normal[0] * flip), -(normal[1] * flip), -(normal[2] * flip)
+        rms[row] = np.sqrt(e if e >= 0.0 else 0.0)
+        angle[row] = min(max(normal[2] * flip, -1.0), 1.0)
+        approach[row, 0], approach[row, 1], approach[row, 2] = a0, a1, a2
+        fitted[n_fit] = row
+        q_centroid[n_fit] = _centroid_factor(px, py, labels[p], centroid, size)
+        n_fit += 1
+
+        _ring_points(px, py, pz, a0, a1, a2, ring_cs, cup.radius, ring)
+        hole = _project_ring(ring, a0, a1, a2, cup, rot, origin, depth_pad, labels, labels[p])
+        stretch[row] = np.inf if hole else _ring_stretch(px, py, pz, a0, a1, a2, ring, cup)
+    return -1, n_fit
+
+
+@kernel
+def _seal_quality(rows, q_centroid, planarity_scale, max_angle, seal_tolerance, quality, rms, angle, stretch):
+    """The quality of the fitted ``rows`` (their ``rms``, ``angle`` and
+    ``stretch`` evaluated; ``q_centroid[i]`` the centroid factor of
+    ``rows[i]``): the product of the four factors where the stretch is within
+    the seal tolerance (else the 0 already there)."""
+    for i in range(rows.shape[0]):
+        row = rows[i]
+        sig = stretch[row]
+        if not sig <= seal_tolerance:
+            continue
+        quality[row] = (_clip01(1.0 - rms[row] / planarity_scale) * _clip01(1.0 - angle[row] / max_angle)
+                        * q_centroid[i] * _clip01(1.0 - sig / seal_tolerance))
