@@ -26,6 +26,7 @@ from sfo_repro.grippers import SuctionGripper
 from sfo_repro.planner import PlannerSettings, SuctionSettings, plan, prepare
 from sfo_repro.planner import core
 from sfo_repro.planner import suction as ks
+from sfo_repro.jit import pairwise_sum
 from sfo_repro.planner.core import segment_stats
 
 FIELDS = [f.name for f in dataclasses.fields(ks.SuctionEval)]
@@ -209,8 +210,8 @@ def test_pairwise_sum_is_numpys_summation():
     for m in (1, 5, 7, 8, 9, 16, 49, 81, 127, 128, 129, 200, 257, 1000):
         a = g.normal(size=m) * 10.0 ** g.integers(-8, 8, m)
         b = g.normal(size=m)
-        assert ks._pairwise(a, np.ones(m), m) == a.sum()
-        assert ks._pairwise(a, b, m) == (a * b).sum()
+        assert pairwise_sum(a, np.ones(m), m) == a.sum()
+        assert pairwise_sum(a, b, m) == (a * b).sum()
 
 
 def test_bilinear_equals_the_reference(heap):

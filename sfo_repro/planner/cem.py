@@ -7,12 +7,24 @@ fit a ``n_components`` Gaussian mixture to the elites, draw
 times. Every sample ever scored is returned, so the caller ranks the whole
 history (the best seed is never lost to an unlucky refit).
 
-Everything random goes through the ``rng`` argument; with the same inputs and
-generator state the result is bit-identical. The arithmetic (EM, Cholesky
-factors, the draws' affine map, the elite selection) runs in compiled kernels
-(:mod:`sfo_repro.jit`); the generator calls stay in Python, in this order:
+Everything random goes through the ``rng`` argument, in this order:
 ``rng.choice(n, size=K, replace=False)`` per fit, ``rng.choice(K, size=n,
 p=weights)`` then ``rng.standard_normal((n, D))`` per sampling round.
+
+The results are bit-identical to the plain numpy loop this module used to be
+(kept as the specification in tests/reference_cem.py). Compiled kernels
+(:mod:`sfo_repro.jit`) fuse its elementwise arithmetic and reductions,
+repeating numpy's operation order: sums over a contiguous axis in numpy's
+pairwise order (:func:`sfo_repro.jit.pairwise_sum`), sums over
+the leading axis in row order, ``einsum``'s two-accumulator order for the
+draws' affine map. What numba cannot reproduce bit for bit stays numpy,
+called on arrays of the same values and memory layout as in the
+specification: ``exp``/``log`` (numpy's SIMD versions differ from libm's in
+the last bit; one ``np.log`` call per EM step takes the log-likelihood's
+totals, the log-determinants and the log-weights together, an element's
+logarithm not depending on its neighbours), the matrix products (OpenBLAS),
+``np.linalg.inv``/``slogdet``/``cholesky`` (LAPACK), and the initial mean
+and spread (once per fit).
 """
 
 from __future__ import annotations
@@ -23,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from sfo_repro.jit import kernel
+from sfo_repro.jit import kernel, pairwise_sum
 
 
 @dataclass(frozen=True)
@@ -61,211 +73,166 @@ class Mixture:
     covariances: np.ndarray
 
 
-_LOG_2PI = float(np.log(2 * np.pi))
+_LOG_2PI = np.log(2 * np.pi)  # np.float64, as in the specification
 
 
 # --- kernels ------------------------------------------------------------------------------------
-# The EM arithmetic and the draws' affine transform, compiled (sfo_repro.jit); the random
-# draws themselves stay in fit_mixture / sample_mixture, from the caller's generator.
-# tests/reference_cem.py holds the numpy code these replace, as their specification.
+# The parts of one EM step between its numpy calls (exp, log, matrix products, LAPACK), and the
+# draws' affine map, compiled (sfo_repro.jit). Each repeats the numpy expression of
+# tests/reference_cem.py named in its docstring, operation for operation. Buffers: ``diff`` (K,
+# n, D) point-to-mean differences; ``z`` (K, n) shifted log densities, then (after np.exp)
+# responsibilities; ``top`` (n,) their column maxima; ``logs_in`` (n + 2K,) the arguments of
+# the step's np.log: the previous step's column totals, then the determinants (D = 2), then the
+# weights.
 
 
 @kernel
-def _cholesky(c, L):
-    """Lower Cholesky factor ``L`` (D, D) of the symmetric (D, D) ``c``,
-    from its lower triangle, in LAPACK ``potf2`` order (dot product, then
-    subtract; column scaled by ``1 / L[j, j]``). Returns False, with ``L``
-    partly written, when ``c`` is not positive definite."""
-    D = c.shape[0]
-    for j in range(D):
-        s = 0.0
-        for m in range(j):
-            s += L[j, m] * L[j, m]
-        ljj = c[j, j] - s
-        if not ljj > 0.0:
-            return False
-        ljj = np.sqrt(ljj)
-        L[j, j] = ljj
-        r = 1.0 / ljj
-        for i in range(j + 1, D):
-            s = 0.0
-            for m in range(j):
-                s += L[i, m] * L[j, m]
-            L[i, j] = (c[i, j] - s) * r
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
-
-
-@kernel
-def _log_density(x, means, covs, out):
-    """``out[k, i]`` = log N(x[i]; means[k], covs[k]) for (n, D) ``x``, (K, D)
-    ``means``, (K, D, D) ``covs`` into (K, n) ``out``.
-
-    D = 2 in closed form: Mahalanobis term ``(d u^2 - 2 b u v + a v^2) /
-    (a d - b^2)`` for the covariance ``[[a, b], [b, d]]``, ``b`` its upper
-    element. Other D: Cholesky factor L (lower triangle), ``maha = |L^-1
-    (x - mean)|^2`` by forward substitution, log-determinant ``2 sum log
-    L_jj``. The covariances must be positive definite (a positive floor
-    makes them so); a component that is not gets NaN rows for D != 2.
-    """
+def _start(x, means, spread, floor, diff, covs, logs_in):
+    """The EM's start: ``covs[k] = spread + diag(floor)``, ``diff = x[None] -
+    means[:, None]``, the determinants (D = 2) and weights ``1 / K`` into
+    ``logs_in``."""
     n, D = x.shape
     K = means.shape[0]
-    if D == 2:
-        for k in range(K):
-            a = covs[k, 0, 0]
-            b = covs[k, 0, 1]
-            d = covs[k, 1, 1]
-            det = a * d - b * b
-            const = np.log(det) + 2 * _LOG_2PI
-            m0 = means[k, 0]
-            m1 = means[k, 1]
-            for i in range(n):
-                u = x[i, 0] - m0
-                v = x[i, 1] - m1
-                maha = (d * (u * u) - 2.0 * b * (u * v) + a * (v * v)) / det
-                out[k, i] = -0.5 * (maha + const)
-        return
-    L = np.empty((D, D))
-    y = np.empty(D)
-    for k in range(K):
-        if not _cholesky(covs[k], L):
-            out[k, :] = np.nan
-            continue
-        logdet = 0.0
-        for j in range(D):
-            logdet += np.log(L[j, j])
-        const = 2.0 * logdet + D * _LOG_2PI
-        for i in range(n):
-            maha = 0.0
-            for a in range(D):
-                s = x[i, a] - means[k, a]
-                for b in range(a):
-                    s -= L[a, b] * y[b]
-                y[a] = s / L[a, a]
-                maha += y[a] * y[a]
-            out[k, i] = -0.5 * (maha + const)
-
-
-@kernel
-def _em(x, start, floor, max_steps, tolerance):
-    """EM of a K-component mixture on (n, D) points ``x``, K = len(start).
-
-    Initial means ``x[start]``, covariances the points' biased covariance
-    plus ``diag(floor)``, weights 1 / K. A step: E (log densities plus log
-    weights, responsibilities by log-sum-exp over components), M (``nk =
-    sum_i r_ki + 1e-12``, weights ``nk / n``, means ``sum_i r_ki x_i / nk``,
-    covariances ``sum_i r_ki d_i d_i^T / nk + diag(floor)`` with ``d_i``
-    from the new means), then stop when the E-step's mean log-likelihood
-    moved by less than ``tolerance`` (the M-step of that step is kept), or
-    after ``max_steps``. Returns ``(weights / sum(weights), means, covs,
-    steps run)``.
-    """
-    n, D = x.shape
-    K = start.shape[0]
-    means = np.empty((K, D))
-    for k in range(K):
-        for a in range(D):
-            means[k, a] = x[start[k], a]
-    spread = np.zeros((D, D))
-    if n > 1:
-        centre = np.zeros(D)
-        for i in range(n):
-            for a in range(D):
-                centre[a] += x[i, a]
-        for a in range(D):
-            centre[a] /= n
-        for i in range(n):
-            for a in range(D):
-                for b in range(D):
-                    spread[a, b] += (x[i, a] - centre[a]) * (x[i, b] - centre[b])
-        for a in range(D):
-            for b in range(D):
-                spread[a, b] /= n
-    covs = np.empty((K, D, D))
     for k in range(K):
         for a in range(D):
             for b in range(D):
                 covs[k, a, b] = spread[a, b] + (floor[a] if a == b else 0.0)
-    weights = np.full(K, 1.0 / K)
-    resp = np.empty((K, n))  # log densities, then responsibilities
-    acc = np.empty((D, D))
-    previous = -np.inf
-    steps = 0
-    for _ in range(max_steps):
-        steps += 1
-        _log_density(x, means, covs, resp)
-        for k in range(K):
-            lw = np.log(weights[k])
-            for i in range(n):
-                resp[k, i] += lw
-        ll = 0.0
         for i in range(n):
-            t = resp[0, i]
-            for k in range(1, K):
-                if resp[k, i] > t:
-                    t = resp[k, i]
-            total = 0.0
-            for k in range(K):
-                p = np.exp(resp[k, i] - t)
-                resp[k, i] = p
-                total += p
-            for k in range(K):
-                resp[k, i] /= total
-            ll += t + np.log(total)
-        ll /= n
-        for k in range(K):
-            nk = 0.0
-            for i in range(n):
-                nk += resp[k, i]
-            nk += 1e-12
-            weights[k] = nk / n
             for a in range(D):
-                s = 0.0
-                for i in range(n):
-                    s += resp[k, i] * x[i, a]
-                means[k, a] = s / nk
-            acc[:, :] = 0.0
-            for i in range(n):
-                r = resp[k, i]
-                for a in range(D):
-                    w = (x[i, a] - means[k, a]) * r
-                    for b in range(a, D):
-                        acc[a, b] += w * (x[i, b] - means[k, b])
-            for a in range(D):
-                for b in range(a, D):
-                    c = acc[a, b] / nk + (floor[a] if a == b else 0.0)
-                    covs[k, a, b] = c
-                    covs[k, b, a] = c
-        if abs(ll - previous) < tolerance:
-            break
-        previous = ll
-    total = 0.0
-    for k in range(K):
-        total += weights[k]
-    for k in range(K):
-        weights[k] /= total
-    return weights, means, covs, steps
+                diff[k, i, a] = x[i, a] - means[k, a]
+        if D == 2:
+            logs_in[n + k] = covs[k, 0, 0] * covs[k, 1, 1] - covs[k, 0, 1] * covs[k, 0, 1]
+        logs_in[n + K + k] = 1.0 / K
 
 
 @kernel
-def _draw(means, covs, comp, z, out):
-    """``out[i] = means[comp[i]] + L[comp[i]] @ z[i]`` with L the lower
-    Cholesky factor of each (D, D) covariance. Returns the first component
-    that is not positive definite (``out`` unwritten), else -1."""
-    K, D = means.shape
-    L = np.empty((K, D, D))
+def _expect(diff, covs, quad, logs, logdet, z, top, shift):
+    """The E-step up to its exp: ``z = logp - logp.max(axis=0)`` and ``top =
+    logp.max(axis=0)`` for ``logp = _log_gauss(...) + log(weights)[:,
+    None]``. D = 2: the closed-form
+    Mahalanobis term from ``covs`` and the log determinants ``logs[n:n +
+    K]``; other D: ``(quad * diff).sum(axis=2)`` with ``quad = diff @
+    inv(covs)`` and ``logdet`` from ``slogdet``. Log weights
+    ``logs[n + K:]``. ``shift`` False: ``z = logp``, ``top`` untouched."""
+    K, n, D = diff.shape
+    c = D * _LOG_2PI
     for k in range(K):
-        if not _cholesky(covs[k], L[k]):
-            return k
-    for i in range(out.shape[0]):
+        lw = logs[n + K + k]
+        if D == 2:
+            a = covs[k, 0, 0]
+            b = covs[k, 0, 1]
+            d = covs[k, 1, 1]
+            det = a * d - b * b
+            b2 = 2.0 * b
+            const = logs[n + k] + c
+            for i in range(n):
+                u = diff[k, i, 0]
+                v = diff[k, i, 1]
+                maha = (d * (u * u) - b2 * (u * v) + a * (v * v)) / det
+                z[k, i] = -0.5 * (maha + const) + lw
+        else:
+            const = logdet[k] + c
+            for i in range(n):
+                if D < 8:  # numpy's pairwise sum is sequential below 8 terms
+                    maha = 0.0
+                    for a in range(D):
+                        maha += quad[k, i, a] * diff[k, i, a]
+                else:
+                    maha = pairwise_sum(quad[k, i], diff[k, i], D)
+                z[k, i] = -0.5 * (maha + const) + lw
+    if not shift:
+        return
+    for i in range(n):
+        t = z[0, i]
+        for k in range(1, K):
+            v = z[k, i]
+            if v > t or v != v:
+                t = v
+        top[i] = t
+        for k in range(K):
+            z[k, i] = z[k, i] - t
+
+
+@kernel
+def _loglik(top, logs, ones):
+    """The mean log-likelihood ``(top + log(total)).sum() / n`` of the E-step
+    that left ``top`` and the column totals (their logs ``logs[:n]``)."""
+    n = top.shape[0]
+    s = np.empty(n)
+    for i in range(n):
+        s[i] = top[i] + logs[i]
+    return pairwise_sum(s, ones, n) / n
+
+
+@kernel
+def _responsibilities(p, logs_in, nk, ones):
+    """After ``p = exp(z)``: ``total = p.sum(axis=0)`` into ``logs_in[:n]``,
+    ``resp = p / total`` in place, ``nk = resp.sum(axis=1) + 1e-12`` and the
+    weights ``nk / n`` into ``logs_in[n + K:]``."""
+    K, n = p.shape
+    for i in range(n):
+        t = p[0, i]
+        for k in range(1, K):
+            t = t + p[k, i]
+        logs_in[i] = t
+        for k in range(K):
+            p[k, i] = p[k, i] / t
+    for k in range(K):
+        nk[k] = (0.0 + pairwise_sum(p[k], ones, n)) + 1e-12
+        logs_in[n + K + k] = nk[k] / n
+
+
+@kernel
+def _centre(x, rx, nk, resp, means, diff, weighted):
+    """After ``rx = resp @ x``: ``means = rx / nk[:, None]``, ``diff = x[None]
+    - means[:, None]``, and ``weighted`` (K, n, D), whose transpose(0, 2, 1)
+    is ``diff.transpose(0, 2, 1) * resp[:, None, :]`` in numpy's memory
+    layout for that product."""
+    K, n, D = diff.shape
+    for k in range(K):
+        for a in range(D):
+            means[k, a] = rx[k, a] / nk[k]
+        for i in range(n):
+            r = resp[k, i]
+            for a in range(D):
+                d = x[i, a] - means[k, a]
+                diff[k, i, a] = d
+                weighted[k, i, a] = d * r
+
+
+@kernel
+def _covariances(s, nk, floor, covs, logs_in):
+    """After ``s = weighted.transpose(0, 2, 1) @ diff``: ``covs = s / nk[:,
+    None, None] + diag(floor)`` and the determinants (D = 2) into
+    ``logs_in[n:n + K]``."""
+    K, D, _ = s.shape
+    n = logs_in.shape[0] - 2 * K
+    for k in range(K):
+        for a in range(D):
+            for b in range(D):
+                covs[k, a, b] = s[k, a, b] / nk[k] + (floor[a] if a == b else 0.0)
+        if D == 2:
+            logs_in[n + k] = covs[k, 0, 0] * covs[k, 1, 1] - covs[k, 0, 1] * covs[k, 0, 1]
+
+
+@kernel
+def _draw(means, chol, comp, z):
+    """``means[comp] + np.einsum("nij,nj->ni", chol[comp], z)`` in einsum's
+    order for D <= 7: the even-indexed products summed in order, the odd ones
+    likewise, then the two sums added (to the zero output)."""
+    n, D = z.shape
+    out = np.empty((n, D))
+    for i in range(n):
         c = comp[i]
         for a in range(D):
-            s = 0.0
-            for b in range(a + 1):
-                s += L[c, a, b] * z[i, b]
-            out[i, a] = means[c, a] + s
-    return -1
+            even = 0.0
+            odd = 0.0
+            for b in range(0, D, 2):
+                even += chol[c, a, b] * z[i, b]
+            for b in range(1, D, 2):
+                odd += chol[c, a, b] * z[i, b]
+            out[i, a] = means[c, a] + (0.0 + (even + odd))
+    return out
 
 
 @kernel
@@ -304,12 +271,26 @@ def _elites(x, q, n_elite):
     return out
 
 
+
 def _log_gauss(x: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
-    """(K, n) log densities of (n, D) points under K Gaussians (see
-    :func:`_log_density`)."""
-    x = np.ascontiguousarray(x, np.float64)
-    out = np.empty((len(means), len(x)))
-    _log_density(x, np.ascontiguousarray(means, np.float64), np.ascontiguousarray(covs, np.float64), out)
+    """(K, n) log densities of (n, D) points under K Gaussians (means (K, D),
+    covariances (K, D, D)), the E-step's (:func:`_expect`): the bits of the
+    specification's ``_log_gauss``."""
+    x = np.asarray(x, np.float64)
+    means = np.asarray(means, np.float64)
+    covs = np.ascontiguousarray(covs, np.float64)
+    n, D = x.shape
+    K = len(means)
+    diff = x[None, :, :] - means[:, None, :]
+    logs = np.zeros(n + 2 * K)  # log weights 0
+    quad, logdet = np.empty((1, 1, 1)), np.empty(0)
+    if D == 2:
+        logs[n:n + K] = np.log(covs[:, 0, 0] * covs[:, 1, 1] - covs[:, 0, 1] * covs[:, 0, 1])
+    else:
+        quad = diff @ np.linalg.inv(covs)
+        logdet = np.linalg.slogdet(covs)[1]
+    out = np.empty((K, n))
+    _expect(diff, covs, quad, logs, logdet, out, np.empty(n), False)
     return out
 
 
@@ -322,9 +303,9 @@ def fit_mixture(x: np.ndarray, n_components: int, covariance_floor: np.ndarray, 
 
     x : (n, D) float64 points, n >= 1.
     n_components : K; reduced to ``n`` when there are fewer points.
-    covariance_floor : (D,) positive float64 variances added to every
-        component's diagonal, so that a component fitted to one or two
-        points stays a usable search distribution (units of ``x`` squared).
+    covariance_floor : (D,) float64 variances added to every component's
+        diagonal, so that a component fitted to one or two points stays a
+        usable search distribution (units of ``x`` squared).
     rng : initialises the means (K distinct points drawn without
         replacement, ``rng.choice(n, size=K, replace=False)``: its only use).
 
@@ -333,34 +314,77 @@ def fit_mixture(x: np.ndarray, n_components: int, covariance_floor: np.ndarray, 
     the responsibilities (E), then weights, means and floored covariances
     (M); the loop stops after ``settings.em_iterations`` steps or when the
     mean log-likelihood of the E-step changed by less than
-    ``settings.em_tolerance``. The arithmetic is one compiled kernel
-    (:func:`_em`). Same inputs and generator state give bit-identical
-    mixtures.
+    ``settings.em_tolerance`` (that step's M-step is kept). Bit-identical
+    to tests/reference_cem.py (see the module docstring); a step is four
+    kernels around numpy's log, exp and two matrix products (D = 2; other D
+    add ``inv``, ``slogdet`` and a third product).
     """
-    x = np.ascontiguousarray(x, np.float64)
-    n = len(x)
+    return _fit(x, n_components, covariance_floor, rng, settings)[0]
+
+
+def _fit(x, n_components, covariance_floor, rng, settings):
+    """:func:`fit_mixture` and the number of EM steps it ran (E-steps)."""
+    x = np.asarray(x, np.float64)
+    n, D = x.shape
     K = max(1, min(int(n_components), n))
-    floor = np.ascontiguousarray(covariance_floor, np.float64)
-    start = rng.choice(n, size=K, replace=False)
-    weights, means, covs, _ = _em(x, start, floor, settings.em_iterations, settings.em_tolerance)
-    return Mixture(weights, means, covs)
+    floor = np.asarray(covariance_floor, np.float64).reshape(D)
+    means = x[rng.choice(n, size=K, replace=False)]
+    if n > 1:  # the specification's numpy, verbatim
+        centred = x - x.mean(axis=0)
+        spread = centred.T @ centred / n
+    else:
+        spread = np.zeros((D, D))
+    diff = np.empty((K, n, D))
+    covs = np.empty((K, D, D))
+    logs_in = np.ones(n + 2 * K)  # column totals | determinants (D = 2) | weights
+    _start(x, means, spread, floor, diff, covs, logs_in)
+    z = np.empty((K, n))
+    top = np.zeros(n)
+    nk = np.empty(K)
+    weighted = np.empty((K, n, D))
+    ones = np.ones(max(n, D))
+    quad = np.empty((1, 1, 1))
+    logdet = np.empty(0)
+    logs = np.empty(n + 2 * K)
+    rx = np.empty((K, D))
+    s = np.empty((K, D, D))
+    weighted_t = weighted.transpose(0, 2, 1)
+    previous = -np.inf
+    steps = 0
+    for step in range(settings.em_iterations):
+        np.log(logs_in, out=logs)
+        if step:
+            ll = _loglik(top, logs, ones)
+            if abs(ll - previous) < settings.em_tolerance:
+                break
+            previous = ll
+        if D != 2:
+            quad = diff @ np.linalg.inv(covs)
+            logdet = np.linalg.slogdet(covs)[1]
+        _expect(diff, covs, quad, logs, logdet, z, top, True)
+        steps += 1
+        np.exp(z, out=z)
+        _responsibilities(z, logs_in, nk, ones)
+        _centre(x, np.matmul(z, x, out=rx), nk, z, means, diff, weighted)
+        _covariances(np.matmul(weighted_t, diff, out=s), nk, floor, covs, logs_in)
+    weights = logs_in[n + K:].copy()
+    return Mixture(weights / weights.sum(), means, covs), steps
 
 
 def sample_mixture(mixture: Mixture, n: int, rng: np.random.Generator) -> np.ndarray:
     """(n, D) float64 draws from the mixture: components by
     ``rng.choice(K, size=n, p=weights)``, then ``rng.standard_normal((n,
     D))`` mapped through each component's mean and lower Cholesky factor
-    (:func:`_draw`). Raises ``np.linalg.LinAlgError`` if a covariance is not
-    positive definite."""
+    (``np.linalg.cholesky``, which raises ``np.linalg.LinAlgError`` if a
+    covariance is not positive definite; the map :func:`_draw` for D <= 4,
+    numpy's ``einsum`` above)."""
     K, D = mixture.means.shape
     comp = rng.choice(K, size=n, p=mixture.weights)
     z = rng.standard_normal((n, D))
-    out = np.empty((n, D))
-    bad = _draw(np.ascontiguousarray(mixture.means, np.float64),
-                np.ascontiguousarray(mixture.covariances, np.float64), comp, z, out)
-    if bad >= 0:
-        raise np.linalg.LinAlgError(f"covariance {bad} is not positive definite")
-    return out
+    chol = np.linalg.cholesky(mixture.covariances)
+    if D > 4:
+        return mixture.means[comp] + np.einsum("nij,nj->ni", chol[comp], z)
+    return _draw(np.asarray(mixture.means, np.float64), chol, comp, z)
 
 
 def cross_entropy(seeds: np.ndarray, score: Callable[[np.ndarray], np.ndarray], covariance_floor: np.ndarray,
@@ -375,8 +399,8 @@ def cross_entropy(seeds: np.ndarray, score: Callable[[np.ndarray], np.ndarray], 
     Returns ``(samples, qualities)``: (N, D) and (N,), every sample scored,
     in the order they were drawn (seeds first).
     """
-    samples = [np.ascontiguousarray(seeds, np.float64)]
-    qualities = [np.ascontiguousarray(score(samples[0]), np.float64)]
+    samples = [np.asarray(seeds, np.float64)]
+    qualities = [np.asarray(score(samples[0]), np.float64)]
     for _ in range(settings.n_iterations):
         q = qualities[-1]
         elites = _elites(samples[-1], q, max(1, math.ceil(settings.elite_fraction * len(q))))
@@ -385,5 +409,5 @@ def cross_entropy(seeds: np.ndarray, score: Callable[[np.ndarray], np.ndarray], 
         mixture = fit_mixture(elites, settings.n_components, covariance_floor, rng, settings)
         new = sample_mixture(mixture, settings.n_gmm_samples, rng)
         samples.append(new)
-        qualities.append(np.ascontiguousarray(score(new), np.float64))
+        qualities.append(np.asarray(score(new), np.float64))
     return np.concatenate(samples), np.concatenate(qualities)

@@ -52,7 +52,7 @@ kernels repeat its arithmetic operation for operation, and on cameras whose
 rotation is axis-aligned (the simulator's, the tests') every field agrees bit
 for bit:
 
-* the plane fit's sums run in numpy's pairwise order (:func:`_pairwise`)
+* the plane fit's sums run in numpy's pairwise order (:func:`sfo_repro.jit.pairwise_sum`)
   over the disc's whole offset list (zeros off the disc), so the covariance
   has numpy's bits. That matters: on a planar face the smallest eigenvalue
   is rounding noise of the covariance (depths are float32), which another
@@ -76,7 +76,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from sfo_repro.grippers import SuctionGripper
-from sfo_repro.jit import kernel
+from sfo_repro.jit import kernel, pairwise_sum
 
 if TYPE_CHECKING:  # pragma: no cover
     from sfo_repro.planner.core import PlannerScene, SegmentStats
@@ -266,42 +266,6 @@ def _cup_constants(scene: PlannerScene, gripper: SuctionGripper, settings: Sucti
 
 
 @kernel
-def _pairwise(a, b, n):
-    """``sum(a[k] * b[k] for k < n)`` in numpy's pairwise order
-    (``numpy/_core/src/umath/loops_utils.h.src``: eight accumulators up to 128
-    terms, halves rounded down to a multiple of 8 above), so that the sum of
-    the same products has numpy's bits; ``b`` all ones gives ``a.sum()``
-    (``x * 1.0`` is exact)."""
-    if n < 8:
-        res = 0.0
-        for k in range(n):
-            res += a[k] * b[k]
-        return res
-    if n <= 128:
-        r0, r1, r2, r3 = a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]
-        r4, r5, r6, r7 = a[4] * b[4], a[5] * b[5], a[6] * b[6], a[7] * b[7]
-        i = 8
-        while i < n - n % 8:
-            r0 += a[i] * b[i]
-            r1 += a[i + 1] * b[i + 1]
-            r2 += a[i + 2] * b[i + 2]
-            r3 += a[i + 3] * b[i + 3]
-            r4 += a[i + 4] * b[i + 4]
-            r5 += a[i + 5] * b[i + 5]
-            r6 += a[i + 6] * b[i + 6]
-            r7 += a[i + 7] * b[i + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[i] * b[i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _pairwise(a, b, n2) + _pairwise(a[n2:], b[n2:], n - n2)
-
-
-@kernel
 def _clip01(v):
     """``np.minimum(np.maximum(v, 0), 1)`` (NaN stays NaN)."""
     if v != v:
@@ -372,13 +336,13 @@ def _plane_fit(xs, ys, zs, count, ones, cov):
     numpy's order) and its unit eigenvector, from ``np.linalg.eigh``."""
     m = xs.shape[0]
     safe = float(max(count, 1))
-    mx, my, mz = _pairwise(xs, ones, m) / safe, _pairwise(ys, ones, m) / safe, _pairwise(zs, ones, m) / safe
-    cov[0, 0] = _pairwise(xs, xs, m) / safe - mx * mx
-    cov[0, 1] = cov[1, 0] = _pairwise(xs, ys, m) / safe - mx * my
-    cov[0, 2] = cov[2, 0] = _pairwise(xs, zs, m) / safe - mx * mz
-    cov[1, 1] = _pairwise(ys, ys, m) / safe - my * my
-    cov[1, 2] = cov[2, 1] = _pairwise(ys, zs, m) / safe - my * mz
-    cov[2, 2] = _pairwise(zs, zs, m) / safe - mz * mz
+    mx, my, mz = pairwise_sum(xs, ones, m) / safe, pairwise_sum(ys, ones, m) / safe, pairwise_sum(zs, ones, m) / safe
+    cov[0, 0] = pairwise_sum(xs, xs, m) / safe - mx * mx
+    cov[0, 1] = cov[1, 0] = pairwise_sum(xs, ys, m) / safe - mx * my
+    cov[0, 2] = cov[2, 0] = pairwise_sum(xs, zs, m) / safe - mx * mz
+    cov[1, 1] = pairwise_sum(ys, ys, m) / safe - my * my
+    cov[1, 2] = cov[2, 1] = pairwise_sum(ys, zs, m) / safe - my * mz
+    cov[2, 2] = pairwise_sum(zs, zs, m) / safe - mz * mz
     evals, evecs = np.linalg.eigh(cov)
     return evals[0], evecs[:, 0]
 
