@@ -36,6 +36,10 @@ the machine's drift between runs:
    synthetic paired samples of ``bootstrap_trials`` trials with
    ``bootstrap_resamples`` resamples (median of ``repeat`` timings).
 
+Before any timing, :func:`warm_up` runs one untimed trial per environment,
+so the compiled planner kernels (:mod:`sfo_repro.jit`) are loaded, or
+compiled on a fresh clone, outside the figures.
+
 Peak memory is ``getrusage(RUSAGE_SELF).ru_maxrss`` of the bench process
 (its children for the scaling runs are not included).
 """
@@ -184,6 +188,19 @@ def time_env(worlds: _Worlds, env_name: str, mode: str, settings: BenchSettings,
             "heap_coding_s": heap_perf.get("coding", 0.0)}
 
 
+def warm_up(worlds: _Worlds, settings: BenchSettings) -> float:
+    """One untimed trial per environment (heap 0, the first policy, a seed no
+    timed run uses), so that the compiled planner kernels are loaded from
+    numba's cache (or compiled, on a fresh clone) before any timing starts,
+    and no environment's figures carry that one-off cost. Returns its
+    seconds."""
+    t0 = time.perf_counter()
+    for env_name in dict.fromkeys(settings.envs):
+        time_env(worlds, env_name, "optimised",
+                 BenchSettings(envs=(env_name,), policies=settings.policies[:1], trials=1, seed=settings.seed + 1))
+    return time.perf_counter() - t0
+
+
 def _median_runs(runs: list[dict]) -> dict:
     """Median over repetitions of each figure of :func:`time_env`."""
     med = statistics.median
@@ -309,6 +326,8 @@ def run_bench(settings: BenchSettings = BenchSettings(), *, progress: bool = Tru
                                                                "platform": platform.platform()}}
     worlds = _Worlds()
     try:
+        bar.set_postfix_str("warm-up")
+        result["warm_up_s"] = warm_up(worlds, settings)
         envs = {}
         for env_name in settings.envs:
             runs = {m: [] for m in MODES}
@@ -391,6 +410,8 @@ def format_report(result: dict) -> str:
     lines.append(f"sfo-repro bench: {s['trials']} heaps x {len(s['policies'])} policies per environment and mode, "
                  f"median of {s['repeat']} repeats ({result['machine']['cpus']} CPUs)")
     hdr = f"{'env':10s} {'mode':9s} {'trials/s':>8s} {'s/trial':>8s} " + " ".join(f"{p:>8s}" for p in PHASES)
+    if "warm_up_s" in result:
+        lines.append(f"warm-up (untimed; loads or compiles the planner kernels): {result['warm_up_s']:.1f} s")
     lines += ["", "per worker; seconds per trial by phase", hdr, "-" * len(hdr)]
     for e, v in result.get("envs", {}).items():
         for m in MODES:
