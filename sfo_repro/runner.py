@@ -332,18 +332,28 @@ def run_chunk(tasks: Sequence[TrialTask]) -> list[TrialResult]:
     return [run_task(t) for t in tasks]
 
 
-#: Most heaps per worker task (a chunk of 8 heaps x 4 policies is ~10 s).
+#: Most heaps per worker task (8 heaps x 4 policies of an SFO environment are ~7 s).
 MAX_CHUNK = 8
 
 
 def chunk_tasks(tasks: Sequence[TrialTask], workers: int) -> list[tuple[TrialTask, ...]]:
-    """Consecutive chunks of ``tasks``: about four chunks per worker, at
-    most :data:`MAX_CHUNK` tasks each (one task per chunk when serial)."""
+    """Consecutive chunks of ``tasks`` (one task per chunk when serial).
+
+    Guided sizes: each chunk holds a quarter of a worker's share of the
+    tasks still unassigned, at most :data:`MAX_CHUNK`, so the chunks shrink
+    towards one task at the end of a run. With equal chunks of 8 heaps (~7 s
+    of SFO trials) one worker sat idle for half a chunk on average while the
+    other finished the last one; shrinking chunks cut that tail to about a
+    heap. Chunking never changes a result: every trial has its own streams.
+    """
     if workers <= 1:
-        size = 1
-    else:
-        size = max(1, min(MAX_CHUNK, -(-len(tasks) // (4 * workers))))
-    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+        return [(t,) for t in tasks]
+    chunks, i = [], 0
+    while i < len(tasks):
+        size = max(1, min(MAX_CHUNK, -(-(len(tasks) - i) // (4 * workers))))
+        chunks.append(tuple(tasks[i:i + size]))
+        i += size
+    return chunks
 
 
 def run_task(task: TrialTask, instances: dict[str, Policy] | None = None) -> TrialResult:

@@ -191,6 +191,12 @@ def test_chunks_cover_the_tasks_in_order():
         chunks = chunk_tasks(tasks, workers)
         assert [t for c in chunks for t in c] == tasks
         assert max(len(c) for c in chunks) == size
+        sizes = [len(c) for c in chunks]
+        assert sizes == sorted(sizes, reverse=True)  # guided: chunks shrink towards the end
+        if workers > 1:  # the last chunks are single tasks, so no worker waits long at the end
+            assert sizes[-workers:] == [1] * workers
+    # hand-computed for 2 workers: ceil(remaining / 8) capped at 8
+    assert [len(c) for c in chunk_tasks(list(range(20)), 2)] == [3, 3, 2, 2, 2] + [1] * 8
     assert chunk_tasks([], 2) == []
 
 
