@@ -402,8 +402,12 @@ def run_task(task: TrialTask, instances: dict[str, Policy] | None = None) -> Tri
 # -------------------------------------------------------------- run side
 
 
-def _atomic_write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
+def _atomic_write_json(path: Path, obj, *, compact: bool = False) -> None:
+    """``compact``: one line, no indentation. For heaps: ``indent`` forces
+    json's pure-Python encoder, and indenting a heap's poses and coded faces
+    cost the main process ~10 ms a trial, CPU taken from the workers."""
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":")) if compact else json.dumps(obj, indent=1, sort_keys=True)
+    atomic_write_text(path, text + "\n")
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
@@ -629,7 +633,7 @@ def run_experiment(config: RunConfig, policies: Sequence[str], n_trials: int, ou
     for res in itertools.chain(_executor_map(tasks, workers, scheduler), run_persistent(chained)):
         if res.heap is not None:
             if res.trial not in have_heap:
-                _atomic_write_json(out.heap(res.trial), res.heap)
+                _atomic_write_json(out.heap(res.trial), res.heap, compact=True)
             if cache is not None and res.trial not in in_cache:
                 cache.put(env, object_set_hash, config.seed, res.trial, res.heap)
         for p, rows in res.rows.items():
