@@ -23,7 +23,8 @@ from sfo_repro import SIM_VERSION, __version__
 from sfo_repro.errors import UserInputError
 from sfo_repro.paths import REPO_ROOT, atomic_write_text, writable_dir
 
-_PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch")
+_PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch",
+             "numba")
 
 
 def git_commit() -> dict:
