@@ -8,6 +8,7 @@ Conventions are the simulator's: world z-up, metres, floor at z = 0, camera
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,3 +133,25 @@ def render(primitives=(), *, intr: CameraIntrinsics | None = None, pose: np.ndar
     if noise:
         depth = depth + rng.normal(0.0, noise, depth.shape)
     return Observation(depth=depth.astype(np.float32), intrinsics=intr, camera_pose=pose, segmentation=seg)
+
+
+def border_boxes():
+    """Boxes cut by the image border, one of them in the corner, and a cylinder, seen
+    by a smaller image (96 x 72 pixels: x in +-0.144 m, y in +-0.108 m, inside the bin
+    where pixels count as object): closing lines and finger strips run off the image."""
+    intr, pose = camera(width=96, height=72)
+    return render([box_on_floor((0.04, 0.03, 0.03), xy=(0.14, 0.0), yaw=0.3),
+                   box_on_floor((0.03, 0.05, 0.05), xy=(-0.135, 0.10), yaw=0.7),
+                   box_on_floor((0.06, 0.03, 0.02), xy=(0.0, -0.105)),
+                   Cylinder((0.06, 0.10), 0.02, 0.04)], intr=intr, pose=pose)
+
+
+def with_holes(obs, g):
+    """``obs`` with depth missing (NaN, and 0) in small patches on and beside the
+    objects: unknown space under palms, strips and contacts."""
+    depth = obs.depth.copy()
+    rows, cols = np.nonzero(obs.segmentation >= 0)
+    for k in g.choice(len(rows), 25, replace=False):
+        r, c = rows[k] + g.integers(-4, 5), cols[k] + g.integers(-4, 5)
+        depth[max(r - 1, 0):r + 2, max(c - 1, 0):c + 1] = np.nan if k % 2 else 0.0
+    return dataclasses.replace(obs, depth=depth)

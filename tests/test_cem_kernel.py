@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 import reference_cem as ref
-from test_planner import BOTH, box_and_cylinder, heap  # noqa: F401 (fixtures)
+from sfo_repro.grippers import ParallelJaw, SuctionGripper
 from sfo_repro.planner import cem, core, plan, prepare
+
+BOTH = (SuctionGripper("cup"), ParallelJaw("jaw"))  # tests/test_planner.py's grippers
 from sfo_repro.planner.cem import CemSettings, Mixture, cross_entropy, fit_mixture, sample_mixture
 
 SETTINGS = CemSettings()

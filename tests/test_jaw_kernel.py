@@ -13,10 +13,8 @@ different order than numpy's matmul (BLAS may fuse them), so floats agree to
 import dataclasses
 
 import numpy as np
-import pytest
 import reference_jaw as ref
-from scenes import Cylinder, box_on_floor, camera, render
-from test_planner import heap  # noqa: F401  (the fixture: boxes, some tilted, and cylinders; depth noise)
+from scenes import Cylinder, border_boxes, box_on_floor, camera, render, with_holes
 
 from sfo_repro.environments import get_env
 from sfo_repro.grippers import ParallelJaw
@@ -27,52 +25,6 @@ from sfo_repro.planner.core import segment_stats
 FIELDS = [f.name for f in dataclasses.fields(kernel_jaw.JawEval)]
 JAW = ParallelJaw("jaw")
 EGAD_JAWS = get_env("egad").grippers  # jaw_a (Dex-Net's) and jaw_b (wider, grippier, 15 mm fingers)
-
-
-@pytest.fixture(scope="module")
-def simulated():
-    """Observations of real simulator heaps: EGAD and SFO ("plain": SFO objects, a
-    jaw), each as generated and after two picks."""
-    from sfo_repro.objects.sets import load_object_set
-    from sfo_repro.perception import make_perception
-    from sfo_repro.policies import make_policy
-    from sfo_repro.runner import RunConfig, make_heap, run_trial
-    from sfo_repro.sim import Simulator
-
-    out = {}
-    with Simulator() as sim:
-        for env_name in ("egad", "plain"):
-            config = RunConfig(env_name, seed=0)
-            objects = load_object_set(config.spec.object_set)
-            heap = make_heap(sim, config, 0, objects)
-            sim.load(heap, objects.objects)
-            out[f"{env_name}-full"] = sim.observe()
-            run_trial(sim, config.spec, heap, objects.objects, make_policy("markov"), seed=0, trial=0,
-                      perception=make_perception("oracle"), timing=config.timing, stop_after_picks=2)
-            out[f"{env_name}-picked"] = sim.observe()
-    return out
-
-
-def border_boxes():
-    """Boxes cut by the image border, one of them in the corner, and a cylinder, seen
-    by a smaller image (96 x 72 pixels: x in +-0.144 m, y in +-0.108 m, inside the bin
-    where pixels count as object): closing lines and finger strips run off the image."""
-    intr, pose = camera(width=96, height=72)
-    return render([box_on_floor((0.04, 0.03, 0.03), xy=(0.14, 0.0), yaw=0.3),
-                   box_on_floor((0.03, 0.05, 0.05), xy=(-0.135, 0.10), yaw=0.7),
-                   box_on_floor((0.06, 0.03, 0.02), xy=(0.0, -0.105)),
-                   Cylinder((0.06, 0.10), 0.02, 0.04)], intr=intr, pose=pose)
-
-
-def with_holes(obs, g):
-    """``obs`` with depth missing (NaN, and 0) in small patches on and beside the
-    objects: unknown space under palms, strips and contacts."""
-    depth = obs.depth.copy()
-    rows, cols = np.nonzero(obs.segmentation >= 0)
-    for k in g.choice(len(rows), 25, replace=False):
-        r, c = rows[k] + g.integers(-4, 5), cols[k] + g.integers(-4, 5)
-        depth[max(r - 1, 0):r + 2, max(c - 1, 0):c + 1] = np.nan if k % 2 else 0.0
-    return dataclasses.replace(obs, depth=depth)
 
 
 def candidates(scene, gripper, g):

@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from scenes import Cylinder, box_on_floor, render
+from scenes import box_on_floor, render
 from sfo_repro.grippers import ParallelJaw, SuctionGripper
 from sfo_repro.planner import PlannerSettings, plan, plan_grasps, prepare
 from sfo_repro.planner.cem import CemSettings, cross_entropy, fit_mixture, sample_mixture
@@ -24,19 +24,6 @@ def rng(seed=0):
 def narrow_box():
     """3 x 8 x 4 cm box at the origin (narrow along world x)."""
     return render([box_on_floor((0.03, 0.08, 0.04))])
-
-
-@pytest.fixture(scope="module")
-def heap():
-    g = np.random.default_rng(5)
-    prims = []
-    for i in range(10):
-        xy = tuple(g.uniform([-0.15, -0.1], [0.15, 0.1]))
-        if i % 3 == 0:
-            prims.append(Cylinder(xy, g.uniform(0.01, 0.03), g.uniform(0.02, 0.08)))
-        else:
-            prims.append(box_on_floor(tuple(g.uniform(0.02, 0.07, 3)), xy, yaw=g.uniform(0, np.pi), tilt=g.uniform(0, 0.3)))
-    return render(prims, noise=0.0005, rng=g)
 
 
 def all_grasps(result):
@@ -487,12 +474,6 @@ def test_robust_jaw_quality_reranks_and_keeps_every_candidate(narrow_box):
 
 
 # --- pinned behaviour and the speed-ups' invariants ------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def box_and_cylinder():
-    """A 5 x 4 x 3 cm box turned 0.4 rad and a 2 cm radius, 5 cm cylinder."""
-    return render([box_on_floor((0.05, 0.04, 0.03), xy=(0.03, -0.02), yaw=0.4), Cylinder((-0.06, 0.04), 0.02, 0.05)])
 
 
 def test_candidates_are_pinned(box_and_cylinder):

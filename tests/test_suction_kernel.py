@@ -16,9 +16,7 @@ import dataclasses
 import numpy as np
 import pytest
 import reference_suction as ref
-from scenes import Cylinder, box_on_floor, camera, render, rot_x, rot_z
-from test_jaw_kernel import border_boxes, simulated, with_holes  # noqa: F401  (simulated: real heaps, a fixture)
-from test_planner import heap  # noqa: F401  (the fixture: boxes, some tilted, and cylinders; depth noise)
+from scenes import Cylinder, border_boxes, box_on_floor, camera, render, rot_x, rot_z, with_holes
 
 from sfo_repro.contact import ring_offsets, suction_stretch
 from sfo_repro.environments import get_env
