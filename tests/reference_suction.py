@@ -1,6 +1,6 @@
 """The numpy suction evaluation the compiled kernel replaced (commit 0c09427,
-issue 5), kept verbatim as its specification: tests/test_suction_kernel.py
-checks :func:`sfo_repro.planner.suction.evaluate_suction` against
+a speed change at SIM_VERSION 4), kept verbatim as its specification:
+tests/test_suction_kernel.py checks :func:`sfo_repro.planner.suction.evaluate_suction` against
 :func:`evaluate_suction` here. The planner's memo and suction loop of that
 version (``_suction_memo``, ``_plan_suction`` of sfo_repro/planner/core.py)
 are here too, for the test that the new loop draws from the generator as the

@@ -1,11 +1,12 @@
 """How far a change of the simulator moved the tables: old vs new, cell by cell.
 
-Issue 5's rule for a speed change that alters the physics (solver iterations,
-time step, skipped settling) is that the metrics must not shift beyond their
-intervals. :func:`table_shift` compares two versions of a metric table that
-carry a point estimate and a 95 % interval per metric (``<m>``,
-``<m>_low``, ``<m>_high``: Table II's and Table III's CSV files) and reports,
-for every (key, metric) cell present in both:
+The project's rule for a speed change that alters the physics (solver
+iterations, time step, skipped settling; first applied at SIM_VERSION 4) is
+that the metrics must not shift beyond their intervals. :func:`table_shift`
+compares two versions of a metric table that carry a point estimate and a
+95 % interval per metric (``<m>``, ``<m>_low``, ``<m>_high``: Table II's and
+Table III's CSV files) and reports, for every (key, metric) cell present in
+both:
 
 - ``old``, ``old_low``, ``old_high`` and ``new``, ``new_low``, ``new_high``;
 - ``diff`` = new - old, and an approximate 95 % interval of it,

@@ -40,8 +40,8 @@ class SimSettings:
         one further second 0.57 mm vs 0.43 mm, max 2.5 vs 5.0 mm) at about
         60 % of the cost per step, while 10 iterations let heaps creep
         (1.95 mm median) and need more steps to come to rest. A speed
-        choice (issue 5); Table II was regenerated with it and compared
-        with the 50-iteration tables (environment.md, "Speed").
+        choice (SIM_VERSION 4, commit 8c8f331); Table II was regenerated with
+        it and compared with the 50-iteration tables (environment.md, "Speed").
     gravity : m/s^2, along world -z.
     bin_friction : Coulomb coefficient of the bin and table (cardboard-ish 0.5).
     linear_damping, angular_damping : pybullet's defaults (0.04); they bleed
