@@ -8,7 +8,8 @@ Layout (one concept per module):
 - ``sfo_repro.planner``   -- the Dex-Net 4.0 stand-in: grasp candidates from depth alone
 - ``sfo_repro.policies``  -- markov, cluster, cache, circle, swap
 - ``sfo_repro.episode``   -- one heap picked by one policy: reset -> view, step -> feedback
-- ``sfo_repro.runner``    -- the run description, trials, seeds, parallel and resumable runs
+- ``sfo_repro.run``       -- the run description, trials, seeds, run folders, parallel and resumable runs
+- ``sfo_repro.studies``   -- what runs the simulator to make a shipped input (calibration, set selection, training)
 - ``sfo_repro.variants``  -- modelling variants (``--set PATH=VALUE``, named variants)
 - ``sfo_repro.metrics``   -- SFR, MSL, MPPH, POSP on attempt logs (simulated or physical)
 - ``sfo_repro.stats``     -- bootstrap intervals, permutation tests, power

@@ -146,6 +146,15 @@ COLUMNS: tuple[Column, ...] = (
     Column("wall_s", "float", False, "wall-clock seconds the simulator spent on the attempt", minimum=0.0, group="sim"),
     Column("end_reason", "str", False, "why the trial ended (e.g. bin empty, 20 failures in a row, no grasp)",
            group="sim"),
+    Column("object_id", "int", False, "id in its object set of the object the grasp was aimed at (-1: none)", group="sim"),
+    Column("n_candidates", "int", False, "grasp candidates the planner proposed for the attempt, all grippers",
+           minimum=0, group="sim"),
+    Column("perception", "str", False, "segmentation and tracking of the run: oracle or estimated", group="sim"),
+    Column("radius", "float", False, "the run's circle/swap disc radius r, metres", minimum=0.0, strict=True,
+           group="sim"),
+    Column("min_radius", "float", False, "swap's smallest disc radius r', metres (empty for the other policies)",
+           minimum=0.0, strict=True, group="sim"),
+    Column("sim_version", "str", False, "SIM_VERSION of the simulator code that made the row", group="sim"),
 )
 
 COLUMN_BY_NAME: dict[str, Column] = {c.name: c for c in COLUMNS}
@@ -635,7 +644,7 @@ def read_attempt_log(path: str | os.PathLike) -> pd.DataFrame:
 def _log_files(path: Path) -> list[Path]:
     """A file, or the Parquet files under a directory (recursively, skipping
     names that start with '.' or end in '.tmp'). A run directory (it holds
-    ``run.json`` and ``log/``, :mod:`sfo_repro.runner`) is read from its
+    ``run.json`` and ``log/``, :mod:`sfo_repro.run.store`) is read from its
     per-trial files under ``log/`` only: its ``log.parquet`` is a cache of
     the same rows and would count every attempt twice."""
     if not path.exists():

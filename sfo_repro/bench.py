@@ -24,7 +24,7 @@ the machine's drift between runs:
    *kind* of work, not the same attempts. Figures are medians over
    ``repeat`` repetitions; the ratio is naive seconds per trial over
    optimised seconds per trial.
-2. **Scaling.** :func:`sfo_repro.runner.run_experiment` on
+2. **Scaling.** :func:`sfo_repro.run.execute.run_experiment` on
    ``scaling_trials`` heaps of ``scaling_env`` with 1 and with 2 worker
    processes (start-up included), into temporary directories, with the CPU
    seconds each run used (this process and its workers) and the load
@@ -138,7 +138,7 @@ def time_env(worlds: _Worlds, env_name: str, mode: str, settings: BenchSettings,
              tick: Callable[[], None] = lambda: None) -> dict:
     """Seconds per phase, trials and attempts of one environment in one mode."""
     from sfo_repro.perception import make_perception
-    from sfo_repro.runner import RunConfig, make_episode, make_heap, run_trial
+    from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
 
     naive = mode == "naive"
     config = RunConfig(env=env_name, seed=settings.seed)
@@ -163,9 +163,9 @@ def time_env(worlds: _Worlds, env_name: str, mode: str, settings: BenchSettings,
         sim.perf = sim_perf
         try:
             for name in settings.policies:
-                episode = make_episode(sim, config, trial, object_set.objects, perception, reuse_scene=not naive)
-                rows, _ = run_trial(episode, heap, _policy(name, config, naive), timing=config.timing,
-                                    max_failures=config.max_failures, radius=config.radius, perf=run_perf)
+                episode = make_episode(sim, config, object_set.objects, perception, reuse_scene=not naive)
+                rows, _ = run_trial(episode, heap, _policy(name, config, naive), seed=config.seed, trial=trial,
+                                    timing=config.timing, radius=config.radius, perf=run_perf)
                 n_trials += 1
                 n_attempts += len(rows)
                 n_picks += sum(r.success for r in rows)
@@ -224,7 +224,7 @@ def _median_runs(runs: list[dict]) -> dict:
 
 def time_scaling(settings: BenchSettings) -> dict:
     """Wall seconds of ``run_experiment`` with 1 and 2 workers (same trials)."""
-    from sfo_repro.runner import RunConfig, run_experiment
+    from sfo_repro.run import RunConfig, run_experiment
 
     config = RunConfig(env=settings.scaling_env, seed=settings.seed)
     out = {"env": settings.scaling_env, "heaps": settings.scaling_trials,
@@ -256,7 +256,7 @@ def _cpu_seconds() -> float:
 def time_memory(worlds: _Worlds, settings: BenchSettings, tick: Callable[[], None] = lambda: None) -> dict:
     """Resident memory while one simulator runs ``memory_trials`` trials."""
     from sfo_repro.perception import make_perception
-    from sfo_repro.runner import RunConfig, make_episode, make_heap, run_trial
+    from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
 
     config = RunConfig(env=settings.memory_env, seed=settings.seed + 1)
     env = config.spec
@@ -273,9 +273,9 @@ def time_memory(worlds: _Worlds, settings: BenchSettings, tick: Callable[[], Non
         trial, k = divmod(i, n_pol)
         if k == 0:
             heap = make_heap(sim, config, trial, object_set)
-        run_trial(make_episode(sim, config, trial, object_set.objects, perception), heap,
-                  _policy(settings.policies[k], config, False), timing=config.timing,
-                  max_failures=config.max_failures, radius=config.radius)
+        run_trial(make_episode(sim, config, object_set.objects, perception), heap,
+                  _policy(settings.policies[k], config, False), seed=config.seed, trial=trial,
+                  timing=config.timing, radius=config.radius)
         if (i + 1) % every == 0 or i + 1 == n:
             samples.append((i + 1, _rss_mib()))
         tick()

@@ -1,8 +1,8 @@
 """Cached simulation runs for the notebooks.
 
-A run's results depend only on its :class:`~sfo_repro.runner.RunConfig`; the
+A run's results depend only on its :class:`~sfo_repro.run.spec.RunConfig`; the
 cache folder of a config is named by its digest
-(:meth:`~sfo_repro.runner.RunConfig.digest`: every setting by value, the
+(:meth:`~sfo_repro.run.spec.RunConfig.digest`: every setting by value, the
 object set's and weights' digests, the variant), under ``<cache>/runs/``. Asking for more trials or more policies extends the cached
 run; asking for fewer reads a prefix. A second ``make reproduce`` therefore
 simulates nothing. Heaps are shared between configurations through one
@@ -24,7 +24,7 @@ from sfo_repro.paths import cache_dir
 from sfo_repro.policies import DEFAULT_RADIUS, SIM_POLICIES
 
 if TYPE_CHECKING:  # the runner loads the planner; the plan above is read by light modules too
-    from sfo_repro.runner import RunConfig
+    from sfo_repro.run import RunConfig
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ def simulate(env: str, policies: Sequence[str], n_trials: int, *, seed: int = 0,
     ``overrides``: a named modelling variant and ``PATH=VALUE`` assignments
     (:mod:`sfo_repro.variants`). A trial that fails raises
     :class:`SfoReproError` naming it."""
-    from sfo_repro.runner import RunConfig, read_run, run_experiment
+    from sfo_repro.run import RunConfig, read_run, run_experiment
     from sfo_repro.variants import apply_variant
 
     config = apply_variant(RunConfig(env=env, seed=seed, radius=radius, min_radius=min_radius, perception=perception),

@@ -74,6 +74,7 @@ import pandas as pd
 
 from sfo_repro.errors import UserInputError
 from sfo_repro.paper import paper_values
+from sfo_repro.policies import ALL_POLICIES
 
 
 def definitions_markdown() -> str:
@@ -121,8 +122,8 @@ METRIC_COLUMNS = (
 )
 PER_TRIAL_COLUMNS = (*TRIAL_KEYS, "r", "attempts", "M", "F", "n_sequences", "T_h", "mpph", "sfr",
                      "n_objects", "posp")
-#: Display order of known policies (the paper's); other names follow alphabetically.
-POLICY_ORDER = ("markov", "cluster", "cache", "circle", "swap")
+#: Display order of known policies (the registry's, which is the paper's); other names follow alphabetically.
+POLICY_ORDER = ALL_POLICIES
 
 
 @dataclass(frozen=True, eq=False)

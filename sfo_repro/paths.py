@@ -16,6 +16,11 @@ def data_dir() -> Path:
     return REPO_ROOT / "data"
 
 
+#: Whether the physical analysis reads the shipped SIMULATED example beside a
+#: lab's own files: ``auto`` (only when there are none), ``include``, ``exclude``.
+EXAMPLE_MODES = ("auto", "include", "exclude")
+
+
 def physical_dir() -> Path:
     """``data/physical/``: physical trial logs, one CSV per file.
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from sfo_repro import SIM_VERSION, __version__
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import REPO_ROOT, atomic_write_text, writable_dir
+from sfo_repro.paths import EXAMPLE_MODES, REPO_ROOT, atomic_write_text, writable_dir
 
 _PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch",
              "numba")
@@ -173,8 +173,6 @@ def notebook_schema(notebook: str) -> dict[str, Param]:
     """The parameters a notebook adds to :data:`COMMON_PARAMS`, by its file
     stem (``"03_table3_circle_radius"``): written here once, not in the
     notebooks."""
-    from sfo_repro.report.physical import EXAMPLE_MODES
-
     physical = {"physical_dir": Param("physical_dir", str),
                 "example": Param("example", str, choices=EXAMPLE_MODES),
                 "t_pick_s": Param("t_pick_s", (int, float), minimum=1e-6)}

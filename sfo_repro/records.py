@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import Any
+
 import numpy as np
 
 #: Failure labels (the paper's Table I taxonomy plus the coded SFO failures).
@@ -163,6 +165,9 @@ class StepView:
     embeddings : segment id -> (D,) float32 unit embedding of the segment's
         depth crop (:mod:`sfo_repro.perception.embedding`), or None when the
         perception gives none (the oracle); the cache policy matches on them.
+    scene : the planner's preparation of the same observation
+        (:class:`~sfo_repro.planner.PlannerScene`), set by the episode; what
+        the agent plans on.
     """
 
     observation: Observation
@@ -171,6 +176,7 @@ class StepView:
     identities: dict[int, int]
     grippers: tuple[str, ...]
     embeddings: dict[int, np.ndarray] | None = None
+    scene: Any = None
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -12,7 +12,7 @@ choices). A *variant* changes some of them and nothing else:
   string;
 - ``--variant NAME`` applies a named set of overrides from :data:`VARIANTS`.
 
-:func:`apply_variant` returns the :class:`~sfo_repro.runner.RunConfig` with
+:func:`apply_variant` returns the :class:`~sfo_repro.run.spec.RunConfig` with
 the overrides applied (each settings class validates itself) and ``variant``
 set to the name (``NAME``, or a canonical ``set:...`` label for ad-hoc
 ``--set`` overrides). The name is part of the run's digest, so two variants
@@ -27,11 +27,13 @@ import json
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from sfo_repro.environments import ENVIRONMENTS
 from sfo_repro.errors import UserInputError
 
-#: Every environment, for the variants that give the simulated environments
-#: the robot world's effects (``sim.robot_envs``: by default only ``physical``).
-_ALL_ENVS = ["type", "placement", "both", "egad", "egad_prisms", "physical", "plain"]
+#: Every registered environment (the registry's order), for the variants that give
+#: the simulated environments the robot world's effects (``sim.robot_envs``: by
+#: default only ``physical``): a new environment is covered the day it is registered.
+_ALL_ENVS = list(ENVIRONMENTS)
 
 #: Named variants: name -> {dotted field: value}; the default model is no
 #: variant at all. These are the sensitivity study's, one open choice each,

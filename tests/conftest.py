@@ -40,7 +40,7 @@ def simulated():
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import make_perception
     from sfo_repro.policies import make_policy
-    from sfo_repro.runner import RunConfig, make_episode, make_heap, run_trial
+    from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
     from sfo_repro.sim import Simulator
 
     out = {}
@@ -51,8 +51,9 @@ def simulated():
             heap = make_heap(sim, config, 0, objects)
             sim.load(heap, objects.objects)
             out[f"{env_name}-full"] = sim.observe()
-            episode = make_episode(sim, config, 0, objects.objects, make_perception("oracle"))
-            run_trial(episode, heap, make_policy("markov"), timing=config.timing, stop_after_picks=2)
+            episode = make_episode(sim, config, objects.objects, make_perception("oracle"))
+            run_trial(episode, heap, make_policy("markov"), seed=config.seed, trial=0, timing=config.timing,
+                      stop_after_picks=2)
             out[f"{env_name}-picked"] = sim.observe()
     return out
 

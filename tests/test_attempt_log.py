@@ -412,7 +412,7 @@ def test_runner_row_of_a_trial_with_no_attempts_is_valid_and_counts(tmp_path):
 
     from sfo_repro.environments import get_env
     from sfo_repro.metrics import compute_metrics
-    from sfo_repro.runner import ATTEMPT_COLUMNS, no_attempt_row
+    from sfo_repro.run import ATTEMPT_COLUMNS, no_attempt_row
 
     row = no_attempt_row(get_env("egad"), "swap", SimpleNamespace(n_objects=12), seed=0, trial=3,
                          perception_name="oracle", radius=0.015, min_radius=None)
@@ -423,3 +423,22 @@ def test_runner_row_of_a_trial_with_no_attempts_is_valid_and_counts(tmp_path):
     # trial 0: S on its 3rd attempt of 12 objects; trial 3: nothing
     assert (m["n_trials"], m["n_attempts"], m["n_no_pick"]) == (2, 3, 1)
     assert m["posp"] == pytest.approx((1 / 12 + 0) / 2)
+
+
+def test_every_simulated_column_is_documented_once():
+    """The simulator's row (:class:`~sfo_repro.run.Attempt`) writes only
+    documented columns, of the documented type, and every column documented as
+    the simulator's is written: the column table stays the one source."""
+    import dataclasses
+
+    from sfo_repro.attempt_log import COLUMN_BY_NAME, COLUMNS
+    from sfo_repro.run import Attempt
+
+    kinds = {"bool": {"bool"}, "int": {"int", "label", "str"}, "float": {"float"}, "str": {"str", "label"}}
+    written = {f.name: str(f.type).split(" ")[0] for f in dataclasses.fields(Attempt)}
+    undocumented = sorted(set(written) - set(COLUMN_BY_NAME))
+    assert not undocumented, f"Attempt writes undocumented columns {undocumented}"
+    wrong = {n: (t, COLUMN_BY_NAME[n].type) for n, t in written.items() if COLUMN_BY_NAME[n].type not in kinds[t]}
+    assert not wrong, wrong
+    unwritten = sorted(c.name for c in COLUMNS if c.group == "sim" and c.name not in written)
+    assert not unwritten, f"documented as the simulator's but never written: {unwritten}"

@@ -11,7 +11,7 @@ from sfo_repro.cli import main
 from sfo_repro.objects.sets import load_object_set
 from sfo_repro.perception import make_perception
 from sfo_repro.policies import make_policy
-from sfo_repro.runner import RunConfig, make_episode, make_heap, run_trial
+from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
 from sfo_repro.sim import Simulator
 from sfo_repro.sim.settings import SimSettings
 
@@ -97,8 +97,8 @@ def test_speedups_off_give_the_same_attempt_log():
             for _ in range(2):  # the second load of the same heap reuses its first render when caching
                 policy = make_policy("swap")
                 policy.cache_masks = fast
-                episode = make_episode(sim, config, 0, objects.objects, make_perception("oracle"), reuse_scene=fast)
-                r, end = run_trial(episode, heap, policy, timing=config.timing)
+                episode = make_episode(sim, config, objects.objects, make_perception("oracle"), reuse_scene=fast)
+                r, end = run_trial(episode, heap, policy, seed=config.seed, trial=0, timing=config.timing)
                 rows.append(([{**asdict(a), "wall_s": 0.0} for a in r], end))
             assert rows[0] == rows[1]
             logs.append(rows[0])

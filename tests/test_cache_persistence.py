@@ -6,7 +6,7 @@ import json
 import pandas as pd
 
 from sfo_repro.policies import CachePolicy
-from sfo_repro.runner import WALL_TIME_COLUMNS, RunConfig, RunDir, TrialTask, read_run, run_experiment, run_persistent
+from sfo_repro.run import WALL_TIME_COLUMNS, RunConfig, RunDir, TrialTask, read_run, run_experiment, run_persistent
 
 ENV = "type"  # each object is ungraspable by one of the two cups: cache failures in every heap
 
@@ -105,7 +105,7 @@ def test_simulate_command_passes_persist_cache(tmp_path, monkeypatch):
         seen["config"] = config
         raise SystemExit(0)
 
-    monkeypatch.setattr("sfo_repro.runner.run_experiment", fake_run_experiment)
+    monkeypatch.setattr("sfo_repro.run.run_experiment", fake_run_experiment)
     for flag, want in (([], False), (["--persist-cache"], True)):
         args = build_parser().parse_args(["simulate", "--env", ENV, "--policy", "cache", "--trials", "1",
                                           "--out", str(tmp_path / "x"), *flag])

@@ -68,7 +68,7 @@ def test_simulate_exports_a_valid_csv_and_never_overwrites(tmp_path):
               "--csv", str(csv), "--no-progress")
     assert res.returncode == 0, res.stderr
     from sfo_repro.attempt_log import read_attempt_log
-    from sfo_repro.runner import read_run
+    from sfo_repro.run import read_run
 
     log = read_attempt_log(csv)
     assert len(log) == len(read_run(out)) > 0
@@ -99,7 +99,7 @@ def test_metrics_reads_a_run_directory_once(tmp_path):
     import pandas as pd
 
     from sfo_repro.metrics import compute_metrics
-    from sfo_repro.runner import read_run
+    from sfo_repro.run import read_run
 
     out = tmp_path / "R"
     res = run("simulate", "--env", "placement", "--policy", "circle", "--trials", "2", "--seed", "4",

@@ -22,11 +22,11 @@ import pytest
 from sfo_repro.attempt_log import validate_files
 from sfo_repro.environments import ENVIRONMENTS
 from sfo_repro.perception import make_perception
-from sfo_repro.policies import ALL_POLICIES, make_policy
+from sfo_repro.policies import POLICIES, make_policy
 from sfo_repro.records import Feedback
-from sfo_repro.runner import WALL_TIME_COLUMNS, RunConfig, make_episode, make_heap, run_trial
+from sfo_repro.run import WALL_TIME_COLUMNS, RunConfig, make_episode, make_heap, run_trial
 
-CASES = [(env, policy) for env in ENVIRONMENTS for policy in ALL_POLICIES]
+CASES = [(env, policy) for env in ENVIRONMENTS for policy in POLICIES]  # the registries themselves
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +64,8 @@ def _trial(worlds, env, policy_name):
     sim, heaps = worlds
     config, objects, heap = heaps[env]
     policy = _Recorder(make_policy(policy_name))
-    episode = make_episode(sim, config, 0, objects.objects, make_perception("oracle"))
-    rows, end = run_trial(episode, heap, policy, timing=config.timing, max_failures=6)
+    episode = make_episode(sim, config, objects.objects, make_perception("oracle"), max_failures=6)
+    rows, end = run_trial(episode, heap, policy, seed=config.seed, trial=0, timing=config.timing)
     return [{**dataclasses.asdict(r), **{c: 0.0 for c in WALL_TIME_COLUMNS}} for r in rows], end, policy
 
 

@@ -13,8 +13,8 @@ import pytest
 from scenes import box_on_floor, render
 from sfo_repro.cli import main
 from sfo_repro.perception import embedding as E
-from sfo_repro.perception import training as T
-from sfo_repro.perception.segmentation import segment_depth
+from sfo_repro.studies import train_embedding as T
+from sfo_repro.perception.segmentation import label_segments, segment_depth
 from sfo_repro.planner import prepare
 
 
@@ -60,7 +60,7 @@ def test_label_segments_iou_and_rates():
     labels = np.full((4, 6), -1)
     labels[:, 0:2] = 0  # 8 of object 7's 12 pixels: IoU 8/12
     labels[:, 2:6] = 1  # 4 of 7 + all 12 of 9: IoU with 9 = 12/16
-    assign, stats = T.label_segments(labels, truth, 0.5)
+    assign, stats = label_segments(labels, truth, 0.5)
     assert assign == {0: 7, 1: 9}
     assert stats["ious"] == pytest.approx([8 / 12, 12 / 16])
     assert stats["over"] == 1 and stats["under"] == 1

@@ -7,6 +7,9 @@
   policy's matcher is injected), anywhere in their code.
 - Nothing imports ``sfo_repro.cli`` (the command line sits on top).
 - The package's imports have no cycle, lazy ones included.
+- No import points up the layer stack (:data:`LAYERS`), lazy ones included:
+  whatever runs the simulator to make a shipped input lives in
+  ``sfo_repro.studies``, above the packages whose inputs it makes.
 """
 
 from __future__ import annotations
@@ -36,6 +39,32 @@ def _modules() -> dict[str, Path]:
 
 
 MODULES = _modules()
+
+#: The layer stack, bottom first: a module may import its own layer and those
+#: below, never one above. A package is one name (``sfo_repro.sim`` holds every
+#: ``sfo_repro.sim.*``); a module not listed fails :func:`test_every_module_has_a_layer`.
+LAYERS = (
+    ("__init__", "errors", "rng", "paths", "records", "grippers", "workcell", "jit", "paper", "portable", "contact"),
+    ("environments", "variants", "timing", "provenance"),
+    ("objects", "policies", "metrics", "stats", "attempt_log"),
+    ("sim", "planner"),
+    ("perception",),
+    ("episode", "agent"),
+    ("run",),
+    ("experiments", "studies"),
+    ("report", "bench"),
+    ("reproduce",),
+    ("cli", "__main__"),
+)
+
+
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    top = parts[1] if len(parts) > 1 else "__init__"
+    for i, names in enumerate(LAYERS):
+        if top in names:
+            return i
+    return None
 ANALYSIS = ["sfo_repro.metrics", "sfo_repro.stats", "sfo_repro.attempt_log"] + sorted(
     m for m in MODULES if m == "sfo_repro.report" or m.startswith("sfo_repro.report."))
 
@@ -135,3 +164,17 @@ def test_imports_have_no_cycle():
         if v not in index:
             visit(v)
     assert not cycles, f"import cycles: {cycles}"
+
+
+def test_every_module_has_a_layer():
+    assert not [m for m in MODULES if _layer(m) is None]
+
+
+def test_no_import_points_up_the_layers():
+    """A low package that needs a higher one (``objects`` running the
+    simulator, ``planner`` running trials) makes every change to the higher
+    one a change to the lower: lazy imports count, since they are the same need."""
+    upward = sorted(f"{name} -> {m}" for name, path in MODULES.items()
+                    for m in _imports(path, top_level_only=False)
+                    if m in MODULES and _layer(m) > _layer(name))
+    assert not upward, f"{len(upward)} imports point up: {upward}"

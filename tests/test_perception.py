@@ -226,7 +226,7 @@ def test_sfo_environments_share_their_heaps_so_both_stands_for_them():
     (the coding changes only hidden outcomes)."""
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.report.perception import SEGMENTATION_ENVS
-    from sfo_repro.runner import RunConfig, make_heap
+    from sfo_repro.run import RunConfig, make_heap
     from sfo_repro.sim import Simulator
 
     assert SEGMENTATION_ENVS == ("both", "egad", "physical")

@@ -7,7 +7,7 @@ from sfo_repro.errors import UserInputError
 from sfo_repro.objects.physical_set import (
     ROLES, SELECTION_SEED, CandidateStats, PhysicalSet, SelectionSettings, calibration_heaps, candidate_pool, choose,
     load_physical_set, save_physical_set)
-from sfo_repro.objects.selection import calibrate
+from sfo_repro.studies.select_set import calibrate
 
 
 def stats(oid, role, attempts, successes, jaw_successes):

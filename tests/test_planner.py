@@ -712,13 +712,13 @@ def test_planner_modules_import_leaves_first_and_without_pybullet():
 
     import sfo_repro.planner as pkg
 
-    order = ["cem", "settings", "scene", "suction", "jaw", "calibration", "core", "calibrate"]
+    order = ["cem", "settings", "scene", "suction", "jaw", "calibration", "core"]
     root = Path(pkg.__file__).parent
     for i, name in enumerate(order):
         tree = ast.parse((root / f"{name}.py").read_text())
         imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         later = {f"sfo_repro.planner.{m}" for m in order[i + 1:]}
         assert not imported & later, (name, imported & later)
-        assert not any(m.startswith("sfo_repro.sim") for m in imported if name != "calibrate"), name
+        assert not any(m.startswith("sfo_repro.sim") for m in imported), name
     code = "import sys, sfo_repro.planner; assert 'pybullet' not in sys.modules and 'sfo_repro.sim' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)

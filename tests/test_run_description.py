@@ -12,7 +12,7 @@ import pytest
 from sfo_repro.errors import UserInputError
 from sfo_repro.experiments import run_dir_for
 from sfo_repro.planner import PlannerSettings
-from sfo_repro.runner import RunConfig, RunDir
+from sfo_repro.run import RunConfig, RunDir
 from sfo_repro.sim.settings import SimSettings
 from sfo_repro.timing import TimingModel
 from sfo_repro.variants import apply_overrides, apply_variant, parse_assignment, variant_label
@@ -98,7 +98,7 @@ def test_run_folders_of_two_variants_differ_and_record_the_variant(tmp_path, mon
     monkeypatch.setenv("SFO_REPRO_CACHE", str(tmp_path))
     noisy = apply_variant(BASE, ["sim.exec_position_std=0.004"])
     assert noisy.sim.exec_position_std == 0.004 and noisy.variant == "set:sim.exec_position_std=0.004"
-    monkeypatch.setattr("sfo_repro.runner._object_set_hash", lambda name: H)
+    monkeypatch.setattr("sfo_repro.run.spec._object_set_hash", lambda name: H)
     assert run_dir_for(noisy) != run_dir_for(BASE)
     run = RunDir(tmp_path / "r")
     run.root.mkdir()
@@ -135,7 +135,7 @@ def test_every_named_variant_applies_and_no_two_share_a_cache_folder(monkeypatch
     from sfo_repro.report.sensitivity import EGAD_SET_VARIANT, SENSITIVITY_VARIANTS
     from sfo_repro.variants import VARIANTS
 
-    monkeypatch.setattr("sfo_repro.runner._object_set_hash", lambda name: H)
+    monkeypatch.setattr("sfo_repro.run.spec._object_set_hash", lambda name: H)
     assert set(SENSITIVITY_VARIANTS) - {EGAD_SET_VARIANT} <= set(VARIANTS)
     folders = {"default": run_dir_for(BASE)}
     for name in VARIANTS:

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from sfo_repro.errors import UserInputError
-from sfo_repro.runner import WALL_TIME_COLUMNS, RunConfig, read_run, run_experiment
+from sfo_repro.run import WALL_TIME_COLUMNS, RunConfig, read_run, run_experiment
 
 ENV = "both"
 POLICIES = ("markov", "swap")
@@ -107,7 +107,7 @@ def test_cache_equals_cluster_under_oracle_perception(tmp_path):
 
 
 def test_a_trial_that_raises_is_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
-    import sfo_repro.runner as runner
+    import sfo_repro.run.trial as runner
 
     real = runner.make_policy
 
@@ -137,7 +137,7 @@ def test_bad_arguments_are_user_errors(tmp_path):
 
 
 def test_heap_cache_gives_the_same_log_and_is_shared_across_environments(serial_run, tmp_path, monkeypatch):
-    import sfo_repro.runner as runner
+    import sfo_repro.run.trial as runner
 
     cache = tmp_path / "heaps"
     run_experiment(RunConfig(ENV, seed=3), POLICIES, 3, tmp_path / "fill", heap_cache=cache, progress=False)
@@ -188,7 +188,7 @@ def test_corrupt_cache_and_heap_files_are_regenerated(serial_run, tmp_path):
 
 
 def test_chunks_cover_the_tasks_in_order():
-    from sfo_repro.runner import MAX_CHUNK, chunk_tasks
+    from sfo_repro.run.parallel import MAX_CHUNK, chunk_tasks
 
     tasks = list(range(100))
     for workers, size in ((1, 1), (2, MAX_CHUNK), (4, 7), (16, 2)):
@@ -205,7 +205,7 @@ def test_chunks_cover_the_tasks_in_order():
 
 
 def test_cli_simulate_uses_the_shared_heap_cache_unless_told_not_to(tmp_path, monkeypatch):
-    import sfo_repro.runner as runner
+    import sfo_repro.run as runner
     from sfo_repro.cli import main
     from sfo_repro.experiments import heap_cache_dir
 
@@ -242,7 +242,7 @@ def test_stop_after_picks_gives_the_first_attempts_of_the_full_trial(serial_run)
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import OraclePerception
     from sfo_repro.policies import MarkovPolicy
-    from sfo_repro.runner import make_episode, make_heap, run_trial
+    from sfo_repro.run import make_episode, make_heap, run_trial
     from sfo_repro.sim import Simulator
 
     config = RunConfig(ENV, seed=3)
@@ -255,8 +255,9 @@ def test_stop_after_picks_gives_the_first_attempts_of_the_full_trial(serial_run)
     objects = load_object_set(config.spec.object_set)
     with Simulator() as sim:
         heap = make_heap(sim, config, trial, objects)
-        episode = make_episode(sim, config, trial, objects.objects, OraclePerception())
-        rows, end = run_trial(episode, heap, MarkovPolicy(), timing=config.timing, stop_after_picks=k)
+        episode = make_episode(sim, config, objects.objects, OraclePerception())
+        rows, end = run_trial(episode, heap, MarkovPolicy(), seed=config.seed, trial=trial, timing=config.timing,
+                              stop_after_picks=k)
         assert len(sim.remaining) == heap.n_objects - k
     part = pd.DataFrame([asdict(r) for r in rows])
     assert end == "stopped" and part.end_reason.iloc[-1] == "stopped"
@@ -306,7 +307,7 @@ def test_worker_pool_is_kept_across_runs_of_one_process(serial_run, tmp_path):
     """Start-up is paid once per process: a second run reuses the first's
     worker processes (their loaded object sets and kernels), and gives the
     serial log exactly."""
-    from sfo_repro import runner
+    from sfo_repro.run import parallel as runner
 
     runner.close_pool()
     run_experiment(RunConfig(ENV, seed=3), ("markov",), 1, tmp_path / "a", workers=2, progress=False)

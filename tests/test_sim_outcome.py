@@ -431,7 +431,7 @@ def test_failed_grasps_in_real_heaps_move_what_they_touch_and_are_deterministic(
     from sfo_repro.environments import get_env
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.planner import plan, prepare
-    from sfo_repro.runner import RunConfig, make_heap
+    from sfo_repro.run import RunConfig, make_heap
 
     env = get_env("physical")
     objects = load_object_set("sfo")

@@ -430,14 +430,14 @@ def test_runner_draws_depth_noise_per_attempt_and_keeps_common_random_numbers():
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import make_perception
     from sfo_repro.policies import make_policy
-    from sfo_repro.runner import RunConfig, make_episode, make_heap, run_trial
+    from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
 
     objects = load_object_set("sfo")
     config = RunConfig("physical", seed=0)
 
     def rows(sim, heap, policy):
-        episode = make_episode(sim, config, 0, objects.objects, make_perception("oracle"))
-        out, _ = run_trial(episode, heap, make_policy(policy), timing=config.timing, max_failures=4)
+        episode = make_episode(sim, config, objects.objects, make_perception("oracle"), max_failures=4)
+        out, _ = run_trial(episode, heap, make_policy(policy), seed=config.seed, trial=0, timing=config.timing)
         return [{k: v for k, v in asdict(r).items() if k != "wall_s"} for r in out]
 
     with Simulator(SimSettings(depth_noise_model="gqcnn_gp")) as sim:

@@ -33,6 +33,7 @@ COMMAND_MODULES = (
     "crosscheck",
     "train_embedding",
     "select_set",
+    "calibrate_planner",
 )
 
 
@@ -52,13 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"sfo-repro {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"sfo_repro.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"sfo_repro.cli.{name}":
-                continue  # command not built yet
-            raise
+    for name in COMMAND_MODULES:  # a misspelt name here is an ImportError, never a silently missing command
+        module = importlib.import_module(f"sfo_repro.cli.{name}")
         module.register(sub)
     return parser
 

@@ -41,7 +41,7 @@ def run(args) -> int:
 
     from sfo_repro.errors import UserInputError
     from sfo_repro.objects.physical_set import SelectionSettings, save_physical_set
-    from sfo_repro.objects.selection import select_physical_set
+    from sfo_repro.studies.select_set import select_physical_set
     from sfo_repro.paths import REPO_ROOT
 
     settings = SelectionSettings(seed=args.seed, pool=args.pool, rounds=args.rounds, per_role=args.per_role,

@@ -25,7 +25,7 @@ def register(sub) -> None:
     p.add_argument("--env", required=True, choices=sorted(ENVIRONMENTS), metavar="ENV",
                    help=f"environment: {', '.join(ENVIRONMENTS)}")
     p.add_argument("--policy", required=True, type=name_list("policy", tuple(POLICIES)), metavar="P[,P...]",
-                   help="policies, comma-separated: markov, cluster, cache, circle, swap")
+                   help=f"policies, comma-separated: {', '.join(POLICIES)}")
     p.add_argument("--trials", required=True, type=positive_int, metavar="N", help="heaps per policy")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="S", help="root seed (default 0)")
     p.add_argument("--workers", type=positive_int, default=1, metavar="W", help="worker processes (default 1)")
@@ -62,7 +62,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from sfo_repro.experiments import heap_cache_dir
     from sfo_repro.metrics import compute_metrics
-    from sfo_repro.runner import RunConfig, read_run, run_experiment
+    from sfo_repro.run import RunConfig, read_run, run_experiment
     from sfo_repro.variants import apply_variant
 
     if args.csv is not None and os.path.exists(args.csv):

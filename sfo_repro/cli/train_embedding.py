@@ -53,7 +53,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from sfo_repro.environments import HEAP_SIZE
     from sfo_repro.perception import embedding as E
-    from sfo_repro.perception import training as T
+    from sfo_repro.studies import train_embedding as T
 
     out = Path(args.out) if args.out is not None else E.weights_dir()
     if out.exists() and not out.is_dir():

@@ -2,9 +2,22 @@
 with EGAD's method, rebuilt from shipped CPPN genomes) and ``egad_prisms``
 (the earlier EGAD-style prism unions), generated deterministically, cached
 on disk, never downloaded. See :mod:`sfo_repro.objects.model` for the record and
-:mod:`sfo_repro.objects.sets` for loading, caching and hashing."""
+:mod:`sfo_repro.objects.sets` for loading, caching and hashing.
 
-from sfo_repro.objects.model import ObjectModel, ObjectSet, make_object
-from sfo_repro.objects.sets import GENERATOR_VERSION, SET_NAMES, load_object_set
+The names below load lazily (PEP 562): importing one submodule, such as
+:mod:`sfo_repro.objects.model` from the simulator, loads no generator."""
 
-__all__ = ["ObjectModel", "ObjectSet", "make_object", "load_object_set", "GENERATOR_VERSION", "SET_NAMES"]
+from __future__ import annotations
+
+import importlib
+
+_LAZY = {"ObjectModel": "model", "ObjectSet": "model", "make_object": "model",
+         "load_object_set": "sets", "GENERATOR_VERSION": "sets", "SET_NAMES": "sets"}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"sfo_repro.objects.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'sfo_repro.objects' has no attribute {name!r}")

@@ -3,7 +3,7 @@
 The paper chose its physical set of 12 SFOs "due to the Markov policy's low
 average reliability (27 %)": six that fail by gripper type (porous, suction
 fails) and six by gripper placement, each graspable by the other gripper.
-:func:`~sfo_repro.objects.selection.select_physical_set` makes the same choice among candidate objects of
+:func:`~sfo_repro.studies.select_set.select_physical_set` makes the same choice among candidate objects of
 the ``sfo`` set, by Markov's reliability alone, on calibration heaps of their
 own root seed (:data:`SELECTION_SEED`), before any other policy sees them;
 the result ships as ``physical_set.json`` beside this module and
@@ -24,7 +24,7 @@ The procedure (also in environment.md, "Physical emulation"):
    and cleared by Markov in the ``physical`` world.
 3. Per candidate: Markov's attempts whose target it was and successes.
    Each heap is also cleared, from the same settled state, by Markov with
-   the jaw alone (:func:`~sfo_repro.objects.selection.other_gripper_env`): its successes on a candidate
+   the jaw alone (:func:`~sfo_repro.studies.select_set.other_gripper_env`): its successes on a candidate
    say whether the other gripper can grasp it.
 4. Eligible: graspable by the other gripper -- the jaw-alone run picked it
    at least once (a placement candidate: either run did). Batches are calibrated until each role
@@ -36,7 +36,7 @@ The procedure (also in environment.md, "Physical emulation"):
 This module holds the rule and the shipped result and imports no simulator
 (the simulator's coding reads it); the procedure that runs the simulator
 and the Markov policy on the calibration heaps is
-:mod:`sfo_repro.objects.selection`.
+:mod:`sfo_repro.studies.select_set`.
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ at training time on validation objects (neither trained on nor used for the
 reported metrics): the largest value whose false-match rate on validation
 pairs of different objects stays within ``TrainConfig.max_false_match``.
 
-Training data and training live in :mod:`sfo_repro.perception.training`
+Training data and training live in :mod:`sfo_repro.studies.train_embedding`
 (they render heaps with the simulator); this module is inference only.
 
 torch is imported only inside the functions that need it.

@@ -9,7 +9,7 @@ search), :mod:`~sfo_repro.planner.settings` (every constant),
 :mod:`~sfo_repro.planner.scene` (:func:`prepare`, segment statistics),
 :mod:`~sfo_repro.planner.suction` and :mod:`~sfo_repro.planner.jaw` (the
 qualities), :mod:`~sfo_repro.planner.calibration` (the probability scale),
-:mod:`~sfo_repro.planner.core` (:func:`plan`), :mod:`~sfo_repro.planner.calibrate`
+:mod:`~sfo_repro.planner.core` (:func:`plan`), :mod:`~sfo_repro.studies.calibrate`
 (refitting the scale in the simulator). No module imports
 one later in that list, not even for types.
 """
@@ -28,7 +28,7 @@ __all__ = [
 def planner_data_digest(settings: PlannerSettings) -> str | None:
     """Digest of the data files the planner reads under ``settings`` (a
     shipped calibration, say), or ``None`` when it reads none. It enters every
-    run's description (:meth:`sfo_repro.runner.RunConfig.describe`), so new
+    run's description (:meth:`sfo_repro.run.spec.RunConfig.describe`), so new
     data gets a fresh cache folder. The calibrated ranking reads the shipped
     calibration (:func:`~sfo_repro.planner.calibration.calibration_digest`)."""
     if settings.ranking == "calibrated":

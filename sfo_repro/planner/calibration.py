@@ -21,9 +21,9 @@ heap count, draws, the fitted ``(a, b)`` and a binned reliability table per
 kind for the calibration-curve figure
 (:func:`sfo_repro.report.baseline.calibration_figure`). Refit with::
 
-    .venv/bin/python -m sfo_repro.planner.calibrate --heaps 30
+    sfo-repro calibrate-planner --heaps 30 --out sfo_repro/planner/calibration.json --force
 
-(:mod:`sfo_repro.planner.calibrate` labels the grasps; it needs the simulator).
+(:mod:`sfo_repro.studies.calibrate` labels the grasps; it needs the simulator).
 
 :func:`calibration_digest` keys runs that use the map.
 """

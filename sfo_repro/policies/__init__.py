@@ -22,7 +22,8 @@ from sfo_repro.policies.markov import MarkovPolicy
 POLICIES = {"markov": MarkovPolicy, "cluster": ClusterPolicy, "cache": CachePolicy, "circle": CirclePolicy, "swap": SwapPolicy}
 #: The policies of the paper's simulation (Table II); cache is physical-only there.
 SIM_POLICIES = ("markov", "cluster", "circle", "swap")
-ALL_POLICIES = ("markov", "cluster", "cache", "circle", "swap")
+#: Every registered policy, in the paper's order (the registry's).
+ALL_POLICIES = tuple(POLICIES)
 
 
 def make_policy(name: str, *, radius: float = DEFAULT_RADIUS, min_radius: float | None = None, matcher=None,

@@ -1,7 +1,7 @@
 """What every policy shares: the per-step view it is given and the interface
 the trial runner calls.
 
-A step of a trial (:func:`sfo_repro.runner.run_trial` drives it through an
+A step of a trial (:func:`sfo_repro.run.trial.run_trial` drives it through an
 :class:`~sfo_repro.episode.Episode`)::
 
     masks = policy.masks(view)               # what each gripper may not grasp now

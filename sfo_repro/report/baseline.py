@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-#: The end reasons of :func:`sfo_repro.runner.run_trial`, in the paper's order (a), (b), (c).
+#: The end reasons of :func:`sfo_repro.run.trial.run_trial`, in the paper's order (a), (b), (c).
 END_REASONS = ("cleared", "no_grasp", "max_failures")
 
 

@@ -117,7 +117,7 @@ class _Scene:
     def __init__(self, env: str, seed: int, trial: int):
         from sfo_repro.objects.sets import load_object_set
         from sfo_repro.perception import make_perception
-        from sfo_repro.runner import RunConfig, make_episode, make_heap
+        from sfo_repro.run import RunConfig, make_episode, make_heap
         from sfo_repro.sim import Simulator
 
         self.config = RunConfig(env=env, seed=seed)
@@ -126,9 +126,9 @@ class _Scene:
         self.sim = Simulator(self.config.sim)
         self.heap = make_heap(self.sim, self.config, trial, self.objects)
         # the figures' own execution stream, so they never share numbers with a run's trials
-        self.episode = make_episode(self.sim, self.config, trial, self.objects.objects, make_perception("oracle"),
+        self.episode = make_episode(self.sim, self.config, self.objects.objects, make_perception("oracle"),
                                     exec_stream="figures/exec")
-        self.episode.reset(self.heap)
+        self.episode.reset(self.heap, seed, trial)
         self.trial = trial
 
     def view(self):
@@ -243,21 +243,27 @@ def fig1_failure_modes(seed: int = 0, settings: FigureSettings = SETTINGS) -> pl
 
 
 def _first_failure(scene: _Scene, seed: int, max_steps: int = 30):
-    """Execute Markov's best grasp until one fails; returns (obs, view, grasp,
-    outcome) of the failure, the heap left as it was then."""
-    from sfo_repro.planner import plan
-    from sfo_repro.policies import best_grasp
+    """Markov (the agent loop's decision, :class:`~sfo_repro.agent.Agent`)
+    picks until a grasp fails; returns (obs, view, grasp, outcome) of the
+    failure, the heap left as it was then. The tie coin is the figures' own
+    stream ``figures/plan``."""
+    from sfo_repro.agent import Agent
+    from sfo_repro.policies import make_policy
 
     plan_rng = trial_rng(seed, scene.trial, "figures/plan")
     episode = scene.episode
+    agent = Agent(make_policy("markov"), scene.env.grippers)
     for _ in range(max_steps):
-        obs, view = scene.view()
-        cands = plan(episode.scene, scene.env.grippers, plan_rng, segments=view.segments)
-        g = best_grasp(cands, scene.env.gripper_names)
-        if g is None:
+        if episode.done:
             break
-        if not episode.step(g).success:
+        obs, view = scene.view()
+        g = agent.act(view, plan_rng)
+        feedback = episode.step(g)
+        if feedback is None:
+            break
+        if not feedback.success:
             return obs, view, g, episode.outcome
+        agent.learn(feedback)
     raise RuntimeError("no failure within the step budget")
 
 

@@ -5,16 +5,16 @@ perception does to the policies (notebook ``07_perception``).
 Segmentation quality (:func:`segmentation_quality`, :func:`segmentation_table`)
 ------------------------------------------------------------------------------
 Heap ``i`` of an environment is trial ``i``'s heap of the runs
-(:func:`sfo_repro.runner.make_heap`); ``type``, ``placement`` and ``both``
+(:func:`sfo_repro.run.trial.make_heap`); ``type``, ``placement`` and ``both``
 share their heaps, so ``both`` stands for the three (:data:`SEGMENTATION_ENVS`). It is scored as generated (``picks``
 = 0) and again after Markov (oracle perception) has picked ``after_picks``
 objects from it (fewer if it stops first), when the heap is sparser and
 objects have tumbled. Those picks are trial ``i`` of the Markov policy as the
-runs make it (:func:`sfo_repro.runner.run_trial` with ``stop_after_picks``:
+runs make it (:func:`sfo_repro.run.trial.run_trial` with ``stop_after_picks``:
 the same streams, so the same attempts as that trial's first ones). Each view's estimated segments
 (:func:`~sfo_repro.perception.estimated.segment_depth`) are compared with the
 ground-truth objects (the simulator's segmentation, every visible object
-pixel) by :func:`~sfo_repro.perception.training.label_segments`:
+pixel) by :func:`~sfo_repro.perception.segmentation.label_segments`:
 
 - **IoU** of a ground-truth object = the largest |S ∩ G| / |S ∪ G| over
   estimated segments S; **mean IoU** = the mean over all ground-truth objects
@@ -30,10 +30,10 @@ All three are ratios of sums over heaps; their 95 % intervals resample heaps
 
 Retrieval (:func:`retrieval_table`)
 -----------------------------------
-The shipped weights' held-out objects (:func:`~sfo_repro.perception.training.held_out_objects`,
+The shipped weights' held-out objects (:func:`~sfo_repro.studies.train_embedding.held_out_objects`,
 never trained on nor used to choose epsilon) are rendered in fresh heaps
 (a generator independent of training's) and scored by
-:func:`~sfo_repro.perception.training.evaluate`: top-1 / top-5 retrieval
+:func:`~sfo_repro.studies.train_embedding.evaluate`: top-1 / top-5 retrieval
 among the other crops, pair AUC of the learned distance, and the true / false
 match rates at epsilon, beside the metrics recorded at training time.
 ``chance_top1`` is the top-1 a random ranking would get.
@@ -95,7 +95,7 @@ def label(policy: str, perception: str) -> str:
 
 def _score(sim, obs) -> dict:
     from sfo_repro.perception.segmentation import segment_depth
-    from sfo_repro.perception.training import label_segments
+    from sfo_repro.perception.segmentation import label_segments
 
     # the IoU threshold only labels segments for training crops; the rates do not use it
     _, stats = label_segments(segment_depth(obs), obs.segmentation, 0.5)
@@ -113,7 +113,7 @@ def segmentation_quality(envs: Sequence[str], n_heaps: int, *, seed: int = 0, af
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import OraclePerception
     from sfo_repro.policies import MarkovPolicy
-    from sfo_repro.runner import RunConfig, make_episode, make_heap, run_trial
+    from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
     from sfo_repro.sim import Simulator
 
     rows = []
@@ -127,8 +127,9 @@ def segmentation_quality(envs: Sequence[str], n_heaps: int, *, seed: int = 0, af
                 sim.load(heap, objects.objects)
                 rows.append(dict(env=env_name, heap=i, picks=0, **_score(sim, sim.observe())))
                 # Markov with exact segments thins the heap out: trial i's own streams (the runner's)
-                episode = make_episode(sim, config, i, objects.objects, OraclePerception())
-                log, _ = run_trial(episode, heap, MarkovPolicy(), timing=config.timing, stop_after_picks=after_picks)
+                episode = make_episode(sim, config, objects.objects, OraclePerception())
+                log, _ = run_trial(episode, heap, MarkovPolicy(), seed=seed, trial=i, timing=config.timing,
+                                   stop_after_picks=after_picks)
                 picked = sum(a.success for a in log)
                 if picked and sim.remaining:
                     rows.append(dict(env=env_name, heap=i, picks=picked, **_score(sim, sim.observe())))
@@ -194,7 +195,7 @@ def retrieval_table(n_heaps: int, *, seed: int = 0, progress: bool = False) -> p
 
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import embedding as E
-    from sfo_repro.perception import training as T
+    from sfo_repro.studies import train_embedding as T
 
     record = json.loads((E.weights_dir() / E.CONFIG_FILE).read_text())
     config = E.load_train_config()

@@ -29,13 +29,12 @@ import pandas as pd
 
 from sfo_repro import SIM_VERSION
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import physical_dir
+from sfo_repro.paths import EXAMPLE_MODES, physical_dir
 
 #: The shipped SIMULATED example data set.
 EXAMPLE_NAME = "example_simulated.csv"
 #: The shipped template (not analysed).
 TEMPLATE_NAME = "template.csv"
-EXAMPLE_MODES = ("auto", "include", "exclude")
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,7 @@ def _calibrate_heaps(sim, env, object_set, heaps, first: int, settings: Selectio
     from sfo_repro.perception import make_perception
     from sfo_repro.policies import make_policy
     from sfo_repro.episode import Episode
-    from sfo_repro.runner import run_trial
+    from sfo_repro.run import run_trial
     from sfo_repro.timing import TimingModel
 
     """Markov clears calibration heaps ``first``, ``first + 1``, ...; adds to ``counts``.
@@ -115,16 +115,16 @@ def _calibrate_heaps(sim, env, object_set, heaps, first: int, settings: Selectio
         heap = calibration_heap(sim, env, object_set.objects, ids, trial, settings)
         for oid in heap.object_ids:
             counts[oid]["heaps"] += 1
-        other, _ = run_trial(Episode(sim, jaw_env, object_set.objects, seed=settings.seed, trial=trial,
-                                     perception=make_perception("oracle")),
-                             heap, make_policy("markov"), timing=TimingModel(), max_failures=settings.max_failures)
+        other, _ = run_trial(Episode(sim, jaw_env, object_set.objects, perception=make_perception("oracle"),
+                                     max_failures=settings.max_failures),
+                             heap, make_policy("markov"), seed=settings.seed, trial=trial, timing=TimingModel())
         for r in other:
             if r.object_id in counts:
                 counts[r.object_id]["other_attempts"] += 1
                 counts[r.object_id]["other_successes"] += int(r.success)
-        rows, _ = run_trial(Episode(sim, env, object_set.objects, seed=settings.seed, trial=trial,
-                                    perception=make_perception("oracle")),
-                            heap, make_policy("markov"), timing=TimingModel(), max_failures=settings.max_failures)
+        rows, _ = run_trial(Episode(sim, env, object_set.objects, perception=make_perception("oracle"),
+                                    max_failures=settings.max_failures),
+                            heap, make_policy("markov"), seed=settings.seed, trial=trial, timing=TimingModel())
         for r in rows:
             n_attempts += 1
             n_success += int(r.success)

@@ -38,7 +38,7 @@ import numpy as np
 from sfo_repro.perception.embedding import (
     WEIGHTS_FORMAT, Matcher, TrainConfig, _state_arrays, build_network, crop_segment,
 )
-from sfo_repro.perception.segmentation import cluster_points
+from sfo_repro.perception.segmentation import cluster_points, label_segments
 
 
 # ------------------------------------------------------------------ dataset
@@ -59,38 +59,6 @@ class CropDataset:
     heaps: np.ndarray
     split: np.ndarray
     segmentation: dict = field(default_factory=dict)
-
-
-def label_segments(labels: np.ndarray, truth: np.ndarray, min_iou: float) -> tuple[dict[int, int], dict]:
-    """Match estimated segments to ground-truth objects.
-
-    labels, truth : (H, W) int, -1 = none. Returns (segment -> truth id for
-    segments whose best-overlapping object has IoU >= ``min_iou``, stats)
-    with stats ``ious`` (best IoU per ground-truth object), ``over`` (truth
-    objects split across two or more segments that each cover >= 10 % of
-    it), ``under`` (segments covering >= 10 % of two or more objects).
-    """
-    seg_ids = [int(i) for i in np.unique(labels) if i >= 0]
-    gt_ids = [int(i) for i in np.unique(truth) if i >= 0]
-    inter = {}
-    both = (labels >= 0) & (truth >= 0)
-    pairs, counts = np.unique(np.stack([labels[both], truth[both]]), axis=1, return_counts=True)
-    for (s, g), n in zip(pairs.T, counts):
-        inter[(int(s), int(g))] = int(n)
-    seg_area = {s: int((labels == s).sum()) for s in seg_ids}
-    gt_area = {g: int((truth == g).sum()) for g in gt_ids}
-    iou = {k: n / (seg_area[k[0]] + gt_area[k[1]] - n) for k, n in inter.items()}
-    out = {}
-    for s in seg_ids:
-        cands = [(v, g) for (ss, g), v in iou.items() if ss == s]
-        if cands:
-            v, g = max(cands)
-            if v >= min_iou:
-                out[s] = g
-    best = [max([v for (s, gg), v in iou.items() if gg == g], default=0.0) for g in gt_ids]
-    over = sum(1 for g in gt_ids if sum(1 for (s, gg), n in inter.items() if gg == g and n >= 0.1 * gt_area[g]) >= 2)
-    under = sum(1 for s in seg_ids if sum(1 for (ss, g), n in inter.items() if ss == s and n >= 0.1 * gt_area[g]) >= 2)
-    return out, {"ious": best, "over": over, "under": under, "n_objects": len(gt_ids), "n_segments": len(seg_ids)}
 
 
 def split_objects(config: TrainConfig, n_available: int, rng: np.random.Generator) -> tuple[np.ndarray, dict[int, int]]:
