@@ -68,13 +68,16 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from sfo_repro.errors import UserInputError
 from sfo_repro.paper import paper_values
 from sfo_repro.policies import ALL_POLICIES
+
+if TYPE_CHECKING:  # pandas is imported where used: the registry below is read at CLI start-up
+    import pandas as pd
 
 
 def definitions_markdown() -> str:
@@ -110,6 +113,35 @@ class MetricsSettings:
 
 SETTINGS = MetricsSettings()
 
+
+@dataclass(frozen=True)
+class Metric:
+    """One of the paper's metrics, as every table, comparison and claim reads it.
+
+    name : its column in :func:`compute_metrics` (and the per-trial frame
+        where it has a per-trial value).
+    label : how tables and the command line head it.
+    better : +1 when higher is better (MPPH, POSP, reliability), -1 when
+        lower is (SFR, MSL).
+    formula : the definition, as the module docstring gives it.
+    """
+
+    name: str
+    label: str
+    better: int
+    formula: str
+
+
+#: The metrics, in the column order of Tables II and III: the one list that
+#: the tables, ``shift``, the claims and ``sfo-repro metrics`` read.
+METRICS: dict[str, Metric] = {m.name: m for m in (
+    Metric("sfr", "SFR", -1, "E[M / r] over trials with r > 0"),
+    Metric("msl", "MSL", -1, "median length of the runs of >= 2 failures, pooled"),
+    Metric("mpph", "MPPH", 1, "E[r / T], picks per hour"),
+    Metric("posp", "POSP", 1, "E[r / n_objects]"),
+    Metric("reliability", "reliab.", 1, "sum r / sum n"),
+)}
+
 #: Identify a trial.
 TRIAL_KEYS = ("source", "env", "policy", "trial")
 GROUP_KEYS = ("env", "policy")
@@ -133,6 +165,8 @@ class _Analysis:
 
 
 def _normalised(df: pd.DataFrame) -> pd.DataFrame:
+    import pandas as pd
+
     missing = [c for c in ("policy", "trial", "attempt", "success") if c not in df]
     if missing:
         raise UserInputError(f"attempt log lacks column(s) {', '.join(missing)}")
@@ -155,6 +189,8 @@ def _normalised(df: pd.DataFrame) -> pd.DataFrame:
 def untimed_attempts(df: pd.DataFrame) -> int:
     """Attempts (rows with ``attempt >= 1``) without a ``duration_s``: the
     ones timed by T_pick."""
+    import pandas as pd
+
     real = pd.to_numeric(df["attempt"], errors="coerce").to_numpy(dtype=np.float64) >= 1
     if "duration_s" not in df:
         return int(real.sum())
@@ -165,6 +201,8 @@ def untimed_attempts(df: pd.DataFrame) -> int:
 def _durations_s(df: pd.DataFrame, t_pick_s: float | None, real: np.ndarray) -> np.ndarray:
     """(n,) float64 seconds per row: ``duration_s`` where given, else t_pick
     (default :attr:`MetricsSettings.t_pick_s`); 0 on attempt-0 rows."""
+    import pandas as pd
+
     t_pick_s = SETTINGS.t_pick_s if t_pick_s is None else t_pick_s
     if not (t_pick_s > 0 and math.isfinite(t_pick_s)):
         raise UserInputError(f"t_pick must be a positive number of seconds, got {t_pick_s}")
@@ -176,6 +214,8 @@ def _durations_s(df: pd.DataFrame, t_pick_s: float | None, real: np.ndarray) -> 
 
 
 def _analyse(df: pd.DataFrame, t_pick_s: float | None) -> _Analysis:
+    import pandas as pd
+
     df = _normalised(df)
     keys = list(TRIAL_KEYS)
     df = df.sort_values(keys + ["attempt"], kind="stable").reset_index(drop=True)
@@ -278,6 +318,8 @@ def compute_metrics(df: pd.DataFrame, t_pick_s: float | None = None) -> pd.DataF
     (formulas and edge cases in the module docstring), known environments and
     policies in the paper's order. Undefined values are NaN.
     """
+    import pandas as pd
+
     a = _analyse(df, t_pick_s)
     t = a.trials
     g = t.groupby(list(GROUP_KEYS), sort=False)

@@ -57,9 +57,9 @@ def _figure(stem: str) -> tuple[str, ...]:
 
 
 _QUICK_SIM = {"n_trials": 4, "workers": 2}
-#: Heaps per cell of the perception runs at quick scale (shared by 08 and 07).
+#: Heaps per cell of the perception runs at quick scale (shared by 07 and 09).
 _QUICK_PERCEPTION_TRIALS = 1
-#: Heaps per cell and variant of the sensitivity runs at quick scale (shared by 08 and 09).
+#: Heaps per cell and variant of the sensitivity runs at quick scale (shared by 08 and 09: one cache).
 _QUICK_SENSITIVITY_TRIALS = 1
 
 NOTEBOOKS: tuple[NotebookSpec, ...] = (
@@ -76,7 +76,7 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
     NotebookSpec("figures", "06_figures_1_to_4.ipynb", "Figures 1-4 as the simulation sees them",
                  _figure("fig1_failure_modes") + _figure("fig2_policy_masks") + _figure("fig3_egad_levels")
                  + _figure("fig4_physical_objects"), {}),
-    # before claims: 08 reads the perception runs 07 simulates (one cache), so it runs last (file numbering matches)
+    # before claims: 09 reads the perception runs 07 simulates (one cache), so it runs last (file numbering matches)
     NotebookSpec("perception", "07_perception.ipynb", "Estimated perception: segmentation, embedding, policies",
                  _table("perception_segmentation") + _table("perception_retrieval") + _table("perception_policies")
                  + _table("perception_posp_deficit") + _table("perception_physical"),

@@ -66,7 +66,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 #: Settings a variant may change, by the first component of its path.
-ROOTS = ("sim", "planner", "timing")
+ROOTS = ("sim", "planner", "timing", "policy", "segmentation", "tracking")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

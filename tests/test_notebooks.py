@@ -92,7 +92,7 @@ def test_perception_tables(quick_run):
         ("markov", "oracle"), ("cluster", "oracle"), ("cluster", "estimated"), ("cache", "estimated")}
     assert len(pol) == 4 * 4
     deficit = pd.read_csv(out / "perception_posp_deficit.csv")
-    assert len(deficit) == 4 * 2 and set(deficit["answer"]) <= {"shrinks", "grows", "no detectable change", "undetermined"}
+    assert len(deficit) == 4 * 2 and set(deficit["answer"]) <= set(perception.DEFICIT_ANSWERS)
     ranking = pd.read_csv(out / "perception_physical.csv")
     assert sorted(ranking["policy"]) == sorted(perception.PHYSICAL_POLICIES) and list(ranking["rank"]) == [1, 2, 3, 4, 5]
     assert (ranking["mpph"].diff().dropna() <= 0).all()

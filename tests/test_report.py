@@ -684,3 +684,14 @@ def test_provenance_extras_hold_no_absolute_path_and_never_replace_the_record(tm
     assert prov["nested"] == {"p": "data/physical/example_simulated.csv"}
     with pytest.raises(ValueError, match="files"):
         art.save_table(pd.DataFrame({"a": [1]}), "u", formats=("csv",), extra={"files": [inside]})
+
+
+def test_deficit_answers_follow_the_interval_and_the_sign_of_the_gap():
+    from sfo_repro.report.perception import DEFICIT_ANSWERS, _answer
+
+    cases = {(float("nan"), 1.0, -0.1): "undetermined", (-0.1, 0.2, -0.1): "no detectable change",
+             (0.05, 0.2, -0.1): "shrinks", (-0.2, -0.05, -0.1): "grows",
+             (0.05, 0.2, 0.1): "surplus grows", (-0.2, -0.05, 0.1): "surplus shrinks"}
+    for (low, high, gap), want in cases.items():
+        assert _answer(low, high, gap) == want
+    assert set(cases.values()) == set(DEFICIT_ANSWERS)

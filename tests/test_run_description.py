@@ -15,7 +15,7 @@ from sfo_repro.planner import PlannerSettings
 from sfo_repro.run import RunConfig, RunDir
 from sfo_repro.sim.settings import SimSettings
 from sfo_repro.timing import TimingModel
-from sfo_repro.variants import apply_overrides, apply_variant, parse_assignment, variant_label
+from sfo_repro.variants import ROOTS, apply_overrides, apply_variant, parse_assignment, variant_label
 
 H = "object-set-hash"
 
@@ -54,7 +54,9 @@ def _settable(config, path, value):
 
 
 BASE = RunConfig("both", seed=3)
-LEAVES = [p for root in ("sim", "planner", "timing") for p in _leaf_fields(getattr(BASE, root), f"{root}.")]
+#: Every settable leaf of every settings group (``--set``'s roots): a group added to the run
+#: description and to ROOTS is checked here the day it is added.
+LEAVES = [p for root in ROOTS for p in _leaf_fields(getattr(BASE, root), f"{root}.")]
 
 
 def test_same_description_same_digest():
@@ -127,6 +129,40 @@ def test_assignments_parse_json_values_and_check_types():
 
 def test_defaults_are_the_settings_classes_defaults():
     assert BASE.sim == SimSettings() and BASE.planner == PlannerSettings() and BASE.timing == TimingModel()
+
+
+def test_every_settings_group_of_the_description_is_settable():
+    """No group of settings sits outside ``--set`` (a setting out of reach of
+    the variants is one the sensitivity study cannot vary)."""
+    groups = {f.name for f in dataclasses.fields(RunConfig) if dataclasses.is_dataclass(getattr(BASE, f.name))}
+    assert groups == set(ROOTS)
+    assert {"policy", "segmentation", "tracking"} <= groups and dataclasses.is_dataclass(BASE.sim.coding)
+
+
+def test_the_run_hands_its_policy_and_perception_settings_on(monkeypatch):
+    """What the digest holds is what the trial uses: swap's near radius and
+    the estimated perception's settings reach the objects run_task makes."""
+    import sfo_repro.run.trial as trial
+
+    seen = {}
+    real_perception = trial.make_perception
+
+    def policy(name, **kw):
+        seen["policy"] = kw
+        raise RuntimeError("stop here")
+
+    def perception(name, **kw):
+        seen["perception"] = kw
+        return real_perception(name, **kw)
+
+    monkeypatch.setattr(trial, "make_policy", policy)
+    monkeypatch.setattr(trial, "make_perception", perception)
+    config = apply_variant(RunConfig("plain", seed=3, perception="estimated"),
+                           ["policy.near_radius=0.04", "segmentation.min_pixels=12", "tracking.max_missed=3"])
+    result = trial.run_task(trial.TrialTask(config, 0, ("swap",)))
+    assert "stop here" in result.errors["swap"]
+    assert seen["policy"]["near_radius"] == 0.04
+    assert seen["perception"]["segmentation"].min_pixels == 12 and seen["perception"]["tracking"].max_missed == 3
 
 
 def test_every_named_variant_applies_and_no_two_share_a_cache_folder(monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from sfo_repro.cli import positive_float
+from sfo_repro.metrics import METRICS
 from sfo_repro.paper import paper_values
 
 #: The default T_pick: the paper's (``fig5_t_pick_s``), the same value as
@@ -15,9 +16,9 @@ T_PICK_HELP = (f"seconds per attempt for attempts without duration_s (default {D
 #: Columns of the readable table, with their headings.
 _TABLE = (
     ("env", "env"), ("policy", "policy"), ("n_trials", "trials"), ("n_attempts", "attempts"),
-    ("reliability", "reliab."), ("sfr", "SFR"), ("sfr_se", "SFR se"), ("n_no_pick", "r=0"),
-    ("msl", "MSL"), ("msl_q1", "MSL q1"), ("msl_q3", "MSL q3"), ("n_sequences", "seqs"),
-    ("mpph", "MPPH"), ("mpph_se", "MPPH se"), ("posp", "POSP"),
+    ("reliability", METRICS["reliability"].label), ("sfr", METRICS["sfr"].label), ("sfr_se", "SFR se"),
+    ("n_no_pick", "r=0"), ("msl", METRICS["msl"].label), ("msl_q1", "MSL q1"), ("msl_q3", "MSL q3"),
+    ("n_sequences", "seqs"), ("mpph", METRICS["mpph"].label), ("mpph_se", "MPPH se"), ("posp", METRICS["posp"].label),
 )
 
 

@@ -19,14 +19,18 @@ from sfo_repro.perception.oracle import OraclePerception
 PERCEPTIONS = ("oracle", "estimated")
 
 
-def make_perception(name: str, *, planner=None):
+def make_perception(name: str, *, planner=None, segmentation=None, tracking=None):
     """A fresh perception by name; unknown names raise :class:`UserInputError`.
     ``planner`` : the run's :class:`~sfo_repro.planner.PlannerSettings`
-    (estimated perception prepares depth with them; default settings when None)."""
+    (estimated perception prepares depth with them); ``segmentation``,
+    ``tracking`` : the estimated perception's settings. ``None``: the defaults.
+    The oracle uses none of them."""
     if name == "oracle":
         return OraclePerception()
     if name == "estimated":
-        return EstimatedPerception() if planner is None else EstimatedPerception(planner=planner)
+        given = {k: v for k, v in (("planner", planner), ("segmentation", segmentation), ("tracking", tracking))
+                 if v is not None}
+        return EstimatedPerception(**given)
     raise UserInputError(f"unknown perception {name!r} (choose from {', '.join(PERCEPTIONS)})")
 
 

@@ -79,7 +79,7 @@ import pandas as pd
 from sfo_repro import paper
 from sfo_repro.environments import TABLE_II_ENVS
 from sfo_repro.errors import UserInputError
-from sfo_repro.metrics import per_trial_table
+from sfo_repro.metrics import METRICS, per_trial_table
 from sfo_repro.rng import as_generator
 from sfo_repro.stats import (
     SETTINGS as STATS_SETTINGS, bootstrap_compare, holm, paired_values, percentile_interval, permutation_test,
@@ -216,7 +216,7 @@ def _reliability_interval(log, rng, n_resamples, level):
                                    level=level, with_share=True)
 
 
-_NAMES = {"sfr": "SFR", "mpph": "MPPH", "posp": "POSP"}
+_NAMES = {m: METRICS[m].label for m in ("sfr", "mpph", "posp")}
 
 
 def simulation_claims(sim_log: pd.DataFrame, rng: np.random.Generator, *, n_resamples: int = STATS_SETTINGS.n_resamples,
@@ -237,7 +237,7 @@ def simulation_claims(sim_log: pd.DataFrame, rng: np.random.Generator, *, n_resa
         return r, len(tr), p
 
     for env in envs:
-        for metric, direction in (("sfr", -1), ("mpph", 1)):
+        for metric, direction in ((m, METRICS[m].better) for m in ("sfr", "mpph")):
             for policy in settings.non_markov:
                 r, n, p = diff(env, metric, policy, rng.spawn(1)[0], test=True)
                 pv = paper.table_ii(env, policy)[metric] - paper.table_ii(env, "markov")[metric]
@@ -397,7 +397,7 @@ def physical_claims(physical_log: pd.DataFrame, rng: np.random.Generator, *, dat
 
     if "markov" in have:
         for policy in [p for p in fig5 if p != "markov" and p in have]:
-            for metric, direction in (("sfr", -1), ("mpph", 1)):
+            for metric, direction in ((m, METRICS[m].better) for m in ("sfr", "mpph")):
                 r, p = compare("markov", policy, metric)
                 word = "lower" if direction < 0 else "higher"
                 rows.append(_row(f"VII-{metric}-{policy}", f"physical: {policy} beats Markov in {_NAMES[metric]} ({word})",
@@ -407,7 +407,7 @@ def physical_claims(physical_log: pd.DataFrame, rng: np.random.Generator, *, dat
                                  valid_share=r.valid_share, p_value=p, settings=settings))
     if "swap" in have:
         others = [p for p in fig5 if p != "swap" and p in have]
-        for metric, direction in (("mpph", 1), ("sfr", -1)):
+        for metric, direction in ((m, METRICS[m].better) for m in ("mpph", "sfr")):
             if not others:
                 continue
             est, lo, hi, share, runner = _best_other(trials, metric, direction, "swap", others, rng.spawn(1)[0],

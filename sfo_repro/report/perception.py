@@ -281,6 +281,10 @@ DEFICIT_COLUMNS = ("env", "policy", "n_pairs", "posp_markov_oracle", "deficit_or
                    "change", "change_low", "change_high", "paper_deficit", "answer", "n_resamples")
 
 
+#: Every answer :func:`_answer` gives.
+DEFICIT_ANSWERS = ("shrinks", "grows", "surplus shrinks", "surplus grows", "no detectable change", "undetermined")
+
+
 def _answer(low: float, high: float, deficit_oracle: float = -1.0) -> str:
     """What the change does to cluster's gap to Markov, in the paper's sign
     convention (cluster - Markov): a deficit (below 0) ``shrinks`` when the

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from sfo_repro.errors import UserInputError
+from sfo_repro.metrics import METRICS
 
 if TYPE_CHECKING:  # pandas is imported where used: the CLI's --help stays instant
     import pandas as pd
@@ -38,8 +39,8 @@ if TYPE_CHECKING:  # pandas is imported where used: the CLI's --help stays insta
 #: z of a two-sided 95 % normal interval.
 Z95 = 1.959963984540054
 
-#: Metrics compared when the caller names none (those both tables carry).
-DEFAULT_METRICS = ("reliability", "sfr", "msl", "mpph", "posp")
+#: Metrics compared when the caller names none (the registry's: those both tables carry).
+DEFAULT_METRICS = tuple(METRICS)
 
 #: Columns that identify a row of Table II / Table III.
 DEFAULT_KEYS = ("env", "policy", "radius")

@@ -45,7 +45,7 @@ import pandas as pd
 
 from sfo_repro import paper
 from sfo_repro.errors import UserInputError
-from sfo_repro.metrics import SETTINGS as METRIC_SETTINGS, compute_metrics, per_trial_table
+from sfo_repro.metrics import METRICS, SETTINGS as METRIC_SETTINGS, compute_metrics, per_trial_table
 from sfo_repro.paths import data_dir
 from sfo_repro.rng import as_generator
 from sfo_repro.stats import (
@@ -91,8 +91,8 @@ EXTRA_LABELS = {
 }
 TABLE1_COLUMNS = ("section", "failure_type", "count", "percent", "denominator", "paper_count",
                   "paper_percent", "flag", "note")
-#: Metrics of Tables II and III, in column order.
-TABLE_METRICS = ("sfr", "msl", "mpph", "posp", "reliability")
+#: Metrics of Tables II and III, in column order (the registry's).
+TABLE_METRICS = tuple(METRICS)
 
 
 # ---------------------------------------------------------------------------

@@ -18,8 +18,10 @@ from sfo_repro.environments import EnvSpec, get_env
 from sfo_repro.episode import MAX_FAILURES
 from sfo_repro.errors import UserInputError
 from sfo_repro.perception import PERCEPTIONS
+from sfo_repro.perception.estimated import TrackingSettings
+from sfo_repro.perception.segmentation import SegmentationSettings
 from sfo_repro.planner import PlannerSettings
-from sfo_repro.policies import DEFAULT_RADIUS
+from sfo_repro.policies import DEFAULT_RADIUS, PolicySettings
 from sfo_repro.sim.settings import SimSettings
 from sfo_repro.timing import TimingModel
 
@@ -43,6 +45,11 @@ class RunConfig:
     timing : the attempt-time model.
     sim : the world's constants (:class:`~sfo_repro.sim.settings.SimSettings`).
     planner : the planner's settings (:class:`~sfo_repro.planner.PlannerSettings`).
+    policy : the policies' other constants (:class:`~sfo_repro.policies.PolicySettings`).
+    segmentation, tracking : the estimated perception's settings
+        (:class:`~sfo_repro.perception.segmentation.SegmentationSettings`,
+        :class:`~sfo_repro.perception.estimated.TrackingSettings`; in the
+        digest under either perception, so a change never reuses a trial).
     variant : the name of the modelling variant this configuration is
         (:mod:`sfo_repro.variants`; ``None`` = the default model). The
         variant's overrides are already applied to ``sim``/``planner``/
@@ -66,6 +73,9 @@ class RunConfig:
     timing: TimingModel = field(default_factory=TimingModel)
     sim: SimSettings = field(default_factory=SimSettings)
     planner: PlannerSettings = field(default_factory=PlannerSettings)
+    policy: PolicySettings = field(default_factory=PolicySettings)
+    segmentation: SegmentationSettings = field(default_factory=SegmentationSettings)
+    tracking: TrackingSettings = field(default_factory=TrackingSettings)
     variant: str | None = None
     sim_version: str = SIM_VERSION
 

@@ -163,7 +163,7 @@ def code_cached_heap(config: RunConfig, trial: int, object_set, placement: dict)
     from sfo_repro.sim.heap import code_placement
 
     return code_placement(config.spec, object_set.objects, placement, trial_rng(config.seed, trial, "coding"),
-                          root_seed=config.seed)
+                          root_seed=config.seed, settings=config.sim.coding)
 
 
 @dataclass(frozen=True)
@@ -264,11 +264,13 @@ def run_task(task: TrialTask, instances: dict[str, Policy] | None = None) -> Tri
     except Exception:  # the heap itself failed: every policy of this trial fails
         err = traceback.format_exc()
         return TrialResult(task.trial, None, {}, {}, {p: err for p in task.policies}, time.perf_counter() - t0)
-    perception = make_perception(config.perception, planner=config.planner)
+    perception = make_perception(config.perception, planner=config.planner, segmentation=config.segmentation,
+                                 tracking=config.tracking)
     for name in task.policies:
         try:
-            policy = (instances or {}).get(name) or make_policy(name, radius=config.radius, min_radius=config.min_radius,
-                                                                matcher=getattr(perception, "matcher", None))
+            policy = (instances or {}).get(name) or make_policy(
+                name, radius=config.radius, min_radius=config.min_radius, near_radius=config.policy.near_radius,
+                matcher=getattr(perception, "matcher", None))
             episode = make_episode(sim, config, object_set.objects, perception)
             trial_rows, end = run_trial(episode, heap, policy, seed=config.seed, trial=task.trial,
                                         timing=config.timing, radius=config.radius)

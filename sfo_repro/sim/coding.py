@@ -43,7 +43,7 @@ from __future__ import annotations
 import zlib
 from collections import OrderedDict, deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -52,6 +52,7 @@ from sfo_repro.environments import EnvSpec
 from sfo_repro.objects.model import ObjectModel
 from sfo_repro.objects.physical_set import load_physical_set
 from sfo_repro.records import HiddenProperties
+from sfo_repro.sim.settings import CodingSettings
 
 #: The fixed 12 objects of the ``physical`` emulation (set ids), in drop order.
 #: The paper's physical set has 6 gripper-type SFOs (porous / fabric objects)
@@ -64,17 +65,7 @@ PHYSICAL_POROUS_IDS: frozenset[int] = _PHYSICAL_SET.porous_ids
 CODINGS = ("type", "placement", "both", "physical", "none")
 
 
-@dataclass(frozen=True)
-class CodingSettings:
-    """placement_fraction : share of an object's faces (by count) in each
-    placement patch (the paper's 30 %).
-    merge_decimals : vertices are merged for adjacency after rounding to
-        this many decimals of a metre (0.1 micrometre)."""
-
-    placement_fraction: float = 0.30
-    merge_decimals: int = 7
-
-
+#: The default coding settings (``SimSettings().coding``; one owner: :class:`~sfo_repro.sim.settings.CodingSettings`).
 CODING = CodingSettings()
 
 #: Face adjacencies kept (least recently used go first): two heaps' worth. An
@@ -116,14 +107,15 @@ def face_adjacency(vertices: np.ndarray, faces: np.ndarray, decimals: int = CODI
     return np.cumsum(indptr), (pairs % m).astype(np.int64)
 
 
-def _object_adjacency(obj: ObjectModel) -> tuple[np.ndarray, np.ndarray]:
-    adj = _adjacency_cache.get(obj)
+def _object_adjacency(obj: ObjectModel, decimals: int = CODING.merge_decimals) -> tuple[np.ndarray, np.ndarray]:
+    key = (obj, int(decimals))
+    adj = _adjacency_cache.get(key)
     if adj is None:
-        adj = _adjacency_cache[obj] = face_adjacency(obj.vertices, obj.faces)
+        adj = _adjacency_cache[key] = face_adjacency(obj.vertices, obj.faces, decimals)
         if len(_adjacency_cache) > ADJACENCY_CACHE_SIZE:
             _adjacency_cache.popitem(last=False)
     else:
-        _adjacency_cache.move_to_end(obj)
+        _adjacency_cache.move_to_end(key)
     return adj
 
 
@@ -174,7 +166,7 @@ def placement_patch(obj: ObjectModel, gripper_name: str, root_seed: int = 0, set
     m = len(obj.faces)
     seed_face = int(rng.integers(m))
     count = int(round(settings.placement_fraction * m))
-    return grow_patch(obj.vertices, obj.faces, _object_adjacency(obj), seed_face, count)
+    return grow_patch(obj.vertices, obj.faces, _object_adjacency(obj, settings.merge_decimals), seed_face, count)
 
 
 def _placement(obj: ObjectModel, grippers: Sequence[str], root_seed: int, settings: CodingSettings) -> HiddenProperties:

@@ -42,7 +42,7 @@ from sfo_repro.errors import PlacementError
 from sfo_repro.objects.model import ObjectModel
 from sfo_repro.records import HiddenProperties
 from sfo_repro.sim.coding import CODING, PHYSICAL_OBJECT_IDS, code_heap
-from sfo_repro.sim.settings import SimSettings
+from sfo_repro.sim.settings import CodingSettings, SimSettings
 
 Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 
@@ -161,7 +161,7 @@ class HeapCache:
              "fixed_objects": bool(env.fixed_objects), "seed": int(seed), "trial": int(trial),
              "heap_size": HEAP_SIZE, "sim_version": SIM_VERSION, "settings_digest": self.settings.digest()}
         if coded:
-            d.update(env=repr(env), coding=repr(CODING))
+            d.update(env=repr(env), coding=repr(self.settings.coding))
         return d
 
     def path(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int,
@@ -341,7 +341,7 @@ def generate_heap(
     }
     perf = sim.perf
     t0 = time.perf_counter() if perf is not None else 0.0
-    heap = code_placement(env, objects, placement, code_rng, root_seed=root_seed)
+    heap = code_placement(env, objects, placement, code_rng, root_seed=root_seed, settings=sim.settings.coding)
     if perf is not None:
         perf["coding"] = perf.get("coding", 0.0) + time.perf_counter() - t0
     sim.load(heap, objects)
@@ -349,9 +349,10 @@ def generate_heap(
 
 
 def code_placement(env: EnvSpec, objects: Sequence[ObjectModel], placement: dict, coding_rng: np.random.Generator,
-                   *, root_seed: int = 0) -> Heap:
+                   *, root_seed: int = 0, settings: CodingSettings = CODING) -> Heap:
     """The heap of ``env`` on a settled placement (:func:`placement_of`
-    form): the placement's objects and poses, coded with ``coding_rng``.
+    form): the placement's objects and poses, coded with ``coding_rng``
+    under the coding ``settings`` (the world's ``SimSettings.coding``).
     :func:`generate_heap` ends with this call, so coding a cached placement
     gives exactly the heap generation gives."""
     by_id = {o.id: o for o in objects}
@@ -360,7 +361,7 @@ def code_placement(env: EnvSpec, objects: Sequence[ObjectModel], placement: dict
         env=env.name,
         object_ids=tuple(int(m.id) for m in placed),
         poses=_poses(placement["poses"]),
-        hidden=code_heap(env, placed, coding_rng, root_seed=root_seed),
+        hidden=code_heap(env, placed, coding_rng, root_seed=root_seed, settings=settings),
         left_out=tuple(int(i) for i in placement["left_out"]),
         settings_digest=str(placement["settings_digest"]),
         sim_version=str(placement["sim_version"]),

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 from sfo_repro.workcell import BIN_INNER_X, BIN_INNER_Y
 
@@ -24,6 +24,23 @@ MIN_OBJECT_FRICTION = 0.05
 
 #: Values of :attr:`SimSettings.depth_noise_model`.
 DEPTH_NOISE_MODELS = ("none", "gqcnn_gp", "gqcnn")
+
+
+@dataclass(frozen=True)
+class CodingSettings:
+    """How the SFO coding of :mod:`sfo_repro.sim.coding` codes a heap.
+
+    placement_fraction : share of an object's faces (by count) in each
+        placement patch (the paper's 30 %).
+    merge_decimals : vertices are merged for adjacency after rounding to
+        this many decimals of a metre (0.1 micrometre)."""
+
+    placement_fraction: float = 0.30
+    merge_decimals: int = 7
+
+    def __post_init__(self):
+        if not 0 < self.placement_fraction < 1:
+            raise ValueError(f"placement_fraction must be in (0, 1), got {self.placement_fraction!r}")
 
 
 @dataclass(frozen=True)
@@ -240,6 +257,8 @@ class SimSettings:
     contact_max_force: float = 20.0
     contact_body_length: float = 0.04
     contact_dwell: float = 0.1
+    # the SFO coding (a group: --set sim.coding.placement_fraction=0.4)
+    coding: CodingSettings = field(default_factory=CodingSettings)
 
     def __post_init__(self):
         tan_half = math.tan(math.radians(self.fov_y_deg) / 2)
