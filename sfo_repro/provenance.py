@@ -24,7 +24,7 @@ from typing import Any
 
 from sfo_repro import SIM_VERSION, __version__
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import EXAMPLE_MODES, REPO_ROOT, atomic_write_text, writable_dir
+from sfo_repro.paths import REPO_ROOT, atomic_write_text, writable_dir
 
 _PACKAGES = ("numpy", "scipy", "pandas", "pybullet", "trimesh", "statsmodels", "matplotlib", "seaborn", "papermill", "torch",
              "numba")
@@ -156,40 +156,6 @@ class Param:
             raise UserInputError(f"parameter {self.name!r}: must be <= {self.maximum}, got {value!r}")
 
 
-#: Parameters shared by the notebooks (a notebook may add its own).
-COMMON_PARAMS = {
-    "out_dir": Param("out_dir", str),
-    "n_trials": Param("n_trials", int, minimum=1),
-    "seed": Param("seed", int, minimum=0),
-    "workers": Param("workers", int, minimum=1, maximum=64),
-    "scheduler": Param("scheduler", str, optional=True),
-    "n_resamples": Param("n_resamples", int, minimum=100),
-    # a named modelling variant (sfo_repro.variants.VARIANTS) of every simulation the notebook runs
-    "variant": Param("variant", str, optional=True),
-}
-
-
-def notebook_schema(notebook: str) -> dict[str, Param]:
-    """The parameters a notebook adds to :data:`COMMON_PARAMS`, by its file
-    stem (``"03_table3_circle_radius"``): written here once, not in the
-    notebooks."""
-    physical = {"physical_dir": Param("physical_dir", str),
-                "example": Param("example", str, choices=EXAMPLE_MODES),
-                "t_pick_s": Param("t_pick_s", (int, float), minimum=1e-6)}
-    schemas = {
-        "03_table3_circle_radius": {"radii": Param("radii", list)},
-        "04_fig5_physical": physical,
-        "05_significance": {"n_permutations": Param("n_permutations", int, minimum=100), **physical},
-        "07_perception": {"segmentation_heaps": Param("segmentation_heaps", int, minimum=1),
-                          "after_picks": Param("after_picks", int, minimum=0),
-                          "retrieval_heaps": Param("retrieval_heaps", int, minimum=1)},
-        "09_claims": {"radius_trials": Param("radius_trials", int, minimum=1),
-                      "sensitivity_trials": Param("sensitivity_trials", int, minimum=1),
-                      "perception_trials": Param("perception_trials", int, minimum=1), **physical},
-    }
-    return schemas.get(notebook, {})
-
-
 @dataclass
 class Artefacts:
     """The context a notebook opens with its first library call: validated
@@ -255,13 +221,14 @@ class Artefacts:
 def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Artefacts:
     """Validate a notebook's parameters and open its output folder.
 
-    Every notebook's first library call. The notebook's own parameters come
-    from :func:`notebook_schema` (and ``schema``, for a notebook of your
-    own) on top of :data:`COMMON_PARAMS`; a parameter not in either is
-    refused (papermill only *warns* about a misspelt parameter, so this is
-    where it stops).
+    ``schema`` : the parameters the notebook accepts, by name (the shipped
+    notebooks' come from :mod:`sfo_repro.notebook_params`, whose ``start``
+    calls this one; a notebook of your own passes its own). ``out_dir`` is
+    always accepted and required. A parameter not in the schema is refused
+    (papermill only *warns* about a misspelt parameter, so this is where it
+    stops).
     """
-    known = {**COMMON_PARAMS, **notebook_schema(notebook), **(schema or {})}
+    known = {"out_dir": Param("out_dir", str), **(schema or {})}
     for name, value in params.items():
         if name not in known:
             raise UserInputError(f"notebook {notebook}: unknown parameter {name!r} (known: {', '.join(sorted(known))})")

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from sfo_repro.errors import UserInputError
@@ -38,14 +38,25 @@ class NotebookSpec:
 
     name : short name for ``--only``.  file : under ``notebooks/``.
     artefacts : file names it writes into the output folder.
-    quick : parameter overrides for ``--quick``.
+    Its parameters, with their full and quick values, are declared in
+    :mod:`sfo_repro.notebook_params` (:attr:`quick` reads them).
     """
 
     name: str
     file: str
     title: str
     artefacts: tuple[str, ...]
-    quick: dict = field(default_factory=dict)
+
+    @property
+    def stem(self) -> str:
+        return Path(self.file).stem
+
+    @property
+    def quick(self) -> dict:
+        """The parameter overrides of ``--quick``."""
+        from sfo_repro.notebook_params import quick_overrides
+
+        return quick_overrides(self.stem)
 
 
 def _table(stem: str) -> tuple[str, ...]:
@@ -56,39 +67,28 @@ def _figure(stem: str) -> tuple[str, ...]:
     return (f"{stem}.png", f"{stem}.pdf")
 
 
-_QUICK_SIM = {"n_trials": 4, "workers": 2}
-#: Heaps per cell of the perception runs at quick scale (shared by 07 and 09).
-_QUICK_PERCEPTION_TRIALS = 1
-#: Heaps per cell and variant of the sensitivity runs at quick scale (shared by 08 and 09: one cache).
-_QUICK_SENSITIVITY_TRIALS = 1
-
 NOTEBOOKS: tuple[NotebookSpec, ...] = (
     NotebookSpec("table1", "01_table1_failure_taxonomy.ipynb", "Table I: failure taxonomy",
-                 _table("table1") + _table("table1_sim"), {"n_trials": 3}),
+                 _table("table1") + _table("table1_sim")),
     NotebookSpec("table2", "02_table2_simulation.ipynb", "Table II: simulation results",
-                 _table("table2") + _table("table2_end_reasons") + _figure("planner_calibration"), _QUICK_SIM),
+                 _table("table2") + _table("table2_end_reasons") + _figure("planner_calibration")),
     NotebookSpec("table3", "03_table3_circle_radius.ipynb", "Table III: circle radius sensitivity",
-                 _table("table3") + _table("table3_correlation"), {"n_trials": 4, "workers": 2}),
+                 _table("table3") + _table("table3_correlation")),
     NotebookSpec("physical", "04_fig5_physical.ipynb", "Figure 5: physical results from data/physical",
-                 _figure("fig5_physical") + _table("fig5_physical"), {"n_resamples": 500}),
+                 _figure("fig5_physical") + _table("fig5_physical")),
     NotebookSpec("significance", "05_significance.ipynb", "Significance tests and power",
-                 _table("significance") + _table("power"), {**_QUICK_SIM, "n_resamples": 500, "n_permutations": 500}),
+                 _table("significance") + _table("power")),
     NotebookSpec("figures", "06_figures_1_to_4.ipynb", "Figures 1-4 as the simulation sees them",
                  _figure("fig1_failure_modes") + _figure("fig2_policy_masks") + _figure("fig3_egad_levels")
-                 + _figure("fig4_physical_objects"), {}),
+                 + _figure("fig4_physical_objects")),
     # before claims: 09 reads the perception runs 07 simulates (one cache), so it runs last (file numbering matches)
     NotebookSpec("perception", "07_perception.ipynb", "Estimated perception: segmentation, embedding, policies",
                  _table("perception_segmentation") + _table("perception_retrieval") + _table("perception_policies")
-                 + _table("perception_posp_deficit") + _table("perception_physical"),
-                 {"n_trials": _QUICK_PERCEPTION_TRIALS, "workers": 2, "segmentation_heaps": 1, "after_picks": 1,
-                  "retrieval_heaps": 3, "n_resamples": 500}),
+                 + _table("perception_posp_deficit") + _table("perception_physical")),
     NotebookSpec("sensitivity", "08_sensitivity.ipynb", "How much each verdict hangs on the open choices",
-                 _table("sensitivity") + ("sensitivity_long.csv",) + _figure("sensitivity"),
-                 {"n_trials": _QUICK_SENSITIVITY_TRIALS, "workers": 2, "n_resamples": 200}),
+                 _table("sensitivity") + ("sensitivity_long.csv",) + _figure("sensitivity")),
     NotebookSpec("claims", "09_claims.ipynb", "The paper's claims, checked",
-                 ("claims.csv", "claims.md"),
-                 {**_QUICK_SIM, "radius_trials": 4, "perception_trials": _QUICK_PERCEPTION_TRIALS, "n_resamples": 500,
-                  "sensitivity_trials": _QUICK_SENSITIVITY_TRIALS}),
+                 ("claims.csv", "claims.md")),
 )
 
 

@@ -52,7 +52,7 @@ LAYERS = (
     ("episode", "agent"),
     ("run",),
     ("experiments", "studies"),
-    ("report", "bench"),
+    ("report", "bench", "notebook_params"),
     ("reproduce",),
     ("cli", "__main__"),
 )

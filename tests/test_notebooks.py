@@ -15,6 +15,7 @@ import pytest
 
 from sfo_repro.errors import UserInputError
 from sfo_repro.paths import REPO_ROOT, notebooks_dir
+from sfo_repro.notebook_params import SAME
 from sfo_repro.reproduce import KERNEL_NAME, NOTEBOOKS, reproduce
 from sfo_repro.report import claims, tables
 
@@ -146,40 +147,51 @@ def test_committed_notebook_is_stripped_and_parameterised(spec):
     params = code[tagged[0]].source.splitlines()
     assert any(line.startswith('out_dir: str = "paper_figures"') for line in params)
     assert all(":" in line.split("=")[0] and "#" in line for line in params if line.strip())  # annotated literals
-    assert "provenance.start(" in code[tagged[0] + 1].source  # the first library call validates them
+    assert f'notebook_params.start("{spec.stem}"' in code[tagged[0] + 1].source  # the first library call validates them
 
 
-def _parameter_defaults(spec) -> dict:
+def _parameter_cell(spec) -> list[tuple[str, str, object]]:
+    """(name, annotation, literal value) of each line of the notebook's parameters cell, in order."""
     import ast
 
     nb = nbformat.read(notebooks_dir() / spec.file, as_version=4)
     cell = next(c for c in nb.cells if "parameters" in c.metadata.get("tags", []))
-    out = {}
-    for node in ast.parse(cell.source).body:
-        if isinstance(node, ast.AnnAssign):
-            out[node.target.id] = ast.literal_eval(node.value)
-    return out
+    return [(node.target.id, ast.unparse(node.annotation), ast.literal_eval(node.value))
+            for node in ast.parse(cell.source).body if isinstance(node, ast.AnnAssign)]
 
 
-def test_notebook_scales_are_the_experiment_plan():
-    """The full-scale sizes live once, in experiments.PAPER; the notebooks'
-    literal parameter defaults (papermill needs literals) must equal it."""
+@pytest.mark.parametrize("spec", NOTEBOOKS, ids=lambda s: s.name)
+def test_parameters_cell_is_the_declaration(spec):
+    """A notebook's parameters cell is its row of notebook_params.PARAMETERS,
+    in order: same names, the declared type, the full-scale value (which the
+    declaration reads from experiments.PAPER and the paper's values)."""
+    from sfo_repro.notebook_params import declared
+
+    cell = _parameter_cell(spec)
+    want = declared(spec.stem)
+    assert [name for name, _, _ in cell] == [p.name for p in want]
+    for (name, annotation, value), p in zip(cell, want):
+        types = p.type if isinstance(p.type, tuple) else (p.type,)
+        assert annotation in {t.__name__ for t in types}, (name, annotation)
+        assert value == p.full, (name, value, p.full)
+        p.check(value)  # the full value passes its own check
+        if p.quick is not SAME:
+            p.check(p.quick)
+
+
+def test_declared_scales_are_the_experiment_plan_and_quick_is_smaller():
     from sfo_repro.experiments import PAPER
+    from sfo_repro.notebook_params import full_values, quick_overrides
 
-    want = {
-        "table1": {"n_trials": PAPER.table1_trials},
-        "table2": {"n_trials": PAPER.table2_trials},
-        "table3": {"n_trials": PAPER.table3_trials, "radii": list(PAPER.table3_radii)},
-        "significance": {"n_trials": PAPER.table2_trials},
-        "perception": {"n_trials": PAPER.perception_trials},
-        "claims": {"n_trials": PAPER.table2_trials, "radius_trials": PAPER.table3_trials,
-                   "perception_trials": PAPER.perception_trials, "sensitivity_trials": PAPER.sensitivity_trials},
-        "sensitivity": {"n_trials": PAPER.sensitivity_trials},
-    }
+    assert full_values("02_table2_simulation")["n_trials"] == PAPER.table2_trials
+    assert full_values("03_table3_circle_radius")["radii"] == list(PAPER.table3_radii)
+    assert full_values("09_claims")["sensitivity_trials"] == PAPER.sensitivity_trials
     for spec in NOTEBOOKS:
-        if spec.name in want:
-            have = _parameter_defaults(spec)
-            assert {k: have.get(k) for k in want[spec.name]} == want[spec.name], spec.file
+        full = full_values(spec.stem)
+        for name, value in quick_overrides(spec.stem).items():
+            if isinstance(value, int) and name != "seed":
+                assert value < full[name], (spec.file, name)  # quick is a smoke scale
+    assert NOTEBOOKS[1].quick == quick_overrides("02_table2_simulation") and NOTEBOOKS[1].quick["n_trials"] == 4
 
 
 def test_metric_definitions_are_written_once():

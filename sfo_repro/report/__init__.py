@@ -24,7 +24,7 @@ PARAMETER_TYPES = (bool, int, float, str, list, tuple, dict, type(None))
 
 
 def notebook_parameters(namespace: dict, before: set[str]) -> dict:
-    """The parameters a notebook was given, for :func:`sfo_repro.provenance.start`.
+    """The parameters a notebook was given, for :func:`sfo_repro.notebook_params.start`.
 
     namespace : the notebook's ``globals()``.
     before : the names that existed before the ``parameters`` cell (taken
