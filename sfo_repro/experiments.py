@@ -88,23 +88,47 @@ def heap_cache_dir() -> Path:
     return cache_dir() / "heaps"
 
 
-def simulate(env: str, policies: Sequence[str], n_trials: int, *, seed: int = 0, workers: int = 1,
-             scheduler: str | None = None, radius: float = DEFAULT_RADIUS, min_radius: float | None = None,
-             perception: str = "oracle", progress: bool = True, variant: str | None = None,
+@dataclass(frozen=True)
+class Execution:
+    """How a notebook's (or a command's) simulations run, passed as one value.
+
+    seed : the root seed (trial i of every policy shares heap i). variant : a
+        named modelling variant (:data:`sfo_repro.variants.VARIANTS`), ``None``
+        the default model. These two decide the numbers.
+    workers, scheduler : local worker processes, or ``"local"`` /
+        ``tcp://HOST:PORT`` for dask.distributed; progress : a progress bar.
+        These never change a result.
+    """
+
+    seed: int = 0
+    workers: int = 1
+    scheduler: str | None = None
+    variant: str | None = None
+    progress: bool = False
+
+    @classmethod
+    def of(cls, params: dict) -> "Execution":
+        """From a notebook's parameters (those it has; the rest at their defaults)."""
+        return cls(**{k: params[k] for k in ("seed", "workers", "scheduler", "variant") if k in params})
+
+
+def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execution = Execution(), *,
+             radius: float = DEFAULT_RADIUS, min_radius: float | None = None, perception: str = "oracle",
              overrides: Sequence[str] | None = None):
     """The attempt log of ``n_trials`` trials of each policy in ``env``
-    (pandas DataFrame), simulating only what the cache lacks. ``variant`` /
-    ``overrides``: a named modelling variant and ``PATH=VALUE`` assignments
-    (:mod:`sfo_repro.variants`). A trial that fails raises
-    :class:`SfoReproError` naming it."""
+    (pandas DataFrame), simulating only what the cache lacks. ``execution`` :
+    seed, variant, workers, scheduler, progress. ``overrides``: ``PATH=VALUE``
+    assignments on top of the variant (:mod:`sfo_repro.variants`). A trial
+    that fails raises :class:`SfoReproError` naming it."""
     from sfo_repro.run import RunConfig, read_run, run_experiment
     from sfo_repro.variants import apply_variant
 
-    config = apply_variant(RunConfig(env=env, seed=seed, radius=radius, min_radius=min_radius, perception=perception),
-                           overrides, variant)
+    ex = execution
+    config = apply_variant(RunConfig(env=env, seed=ex.seed, radius=radius, min_radius=min_radius,
+                                     perception=perception), overrides, ex.variant)
     out = run_dir_for(config)
-    summary = run_experiment(config, policies, n_trials, out, workers=workers, scheduler=scheduler, progress=progress,
-                             heap_cache=heap_cache_dir())
+    summary = run_experiment(config, policies, n_trials, out, workers=ex.workers, scheduler=ex.scheduler,
+                             progress=ex.progress, heap_cache=heap_cache_dir())
     if summary.errors:
         (policy, trial), err = sorted(summary.errors.items())[0]
         raise SfoReproError(f"{len(summary.errors)} trial(s) failed in {env}; first: {policy} trial {trial}: "

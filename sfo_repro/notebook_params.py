@@ -111,3 +111,12 @@ def start(notebook: str, **params) -> Artefacts:
     """Validate a notebook's parameters against its declaration and open its
     output folder: every shipped notebook's first library call."""
     return _start_artefacts(notebook, {p.name: p for p in declared(notebook)}, **params)
+
+
+def execution(art: Artefacts):
+    """The :class:`~sfo_repro.experiments.Execution` of a notebook's
+    simulations, from its validated parameters (seed, workers, scheduler,
+    variant; those it lacks at their defaults)."""
+    from sfo_repro.experiments import Execution
+
+    return Execution.of(art.params)

@@ -1,6 +1,5 @@
 """The physical emulation's set: the selection rule, its calibration heaps, the shipped result."""
 
-import numpy as np
 import pytest
 
 from sfo_repro.errors import UserInputError

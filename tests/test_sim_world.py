@@ -278,7 +278,6 @@ def test_two_simulators_do_not_interfere():
 
 
 def test_pick_resettles_and_stays_deterministic(sim):
-    from sfo_repro.grippers import SuctionGripper
     from sfo_repro.records import Grasp
 
     heap = make_heap(sim, seed=10)

@@ -62,7 +62,9 @@ def run(args) -> int:
     if existing:
         raise UserInputError(f"{', '.join(existing)}: exists already; not overwritten (choose another --out)")
     committed = pd.read_csv(against)
-    log = runs.table2_runs(args.trials, seed=args.seed, workers=args.workers, envs=envs, progress=True)
+    from sfo_repro.experiments import Execution
+
+    log = runs.table2_runs(args.trials, Execution(seed=args.seed, workers=args.workers, progress=True), envs=envs)
     table = tables.table2(log, np.random.default_rng(args.seed), n_resamples=args.resamples)
     table.to_csv(targets[0], index=False)
     shift = table_shift(committed[committed["env"].isin(envs)], table)

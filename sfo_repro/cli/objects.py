@@ -147,7 +147,7 @@ def _evolve(args: argparse.Namespace) -> int:
           f"in {record['cells_filled']} cells; hardest row holds {len(record['hardest_row_filled'])} of 25 "
           f"complexity cells; wrote {len(chosen)} genomes to {out / 'egad_genomes.json'}")
     if short:
-        print(f"shortfall (complexity cell: from hardest row / taken): "
+        print("shortfall (complexity cell: from hardest row / taken): "
               + ", ".join(f"{c}: {v['row0']}/{v['taken']}" for c, v in short.items()))
     return 0
 

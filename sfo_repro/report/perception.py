@@ -216,28 +216,26 @@ def retrieval_table(n_heaps: int, *, seed: int = 0, progress: bool = False) -> p
 # runs
 
 
-def table2_perception_runs(n_trials: int, *, seed: int = 0, workers: int = 1, scheduler: str | None = None,
-                           envs: Sequence[str] = TABLE_II_ENVS, progress: bool = False) -> pd.DataFrame:
+def table2_perception_runs(n_trials: int, execution=None, *, envs: Sequence[str] = TABLE_II_ENVS) -> pd.DataFrame:
     """Attempt log of Table II's environments: :data:`ORACLE_POLICIES` under
     oracle perception (a prefix of Table II's cached runs) and
     :data:`ESTIMATED_POLICIES` under estimated perception, ``n_trials``
     heaps each (the same heaps). The ``perception`` column tells them apart."""
-    from sfo_repro.experiments import simulate
+    from sfo_repro.experiments import Execution, simulate
 
-    kw = dict(seed=seed, workers=workers, scheduler=scheduler, progress=progress)
-    return pd.concat([simulate(env, list(ORACLE_POLICIES), n_trials, **kw) for env in envs]
-                     + [simulate(env, list(ESTIMATED_POLICIES), n_trials, perception="estimated", **kw) for env in envs],
+    ex = Execution() if execution is None else execution
+    return pd.concat([simulate(env, list(ORACLE_POLICIES), n_trials, ex) for env in envs]
+                     + [simulate(env, list(ESTIMATED_POLICIES), n_trials, ex, perception="estimated") for env in envs],
                      ignore_index=True)
 
 
-def physical_perception_runs(n_trials: int, *, seed: int = 0, workers: int = 1, scheduler: str | None = None,
-                             progress: bool = False) -> pd.DataFrame:
+def physical_perception_runs(n_trials: int, execution=None) -> pd.DataFrame:
     """Attempt log of all five policies in the ``physical`` environment under
     estimated perception, ``n_trials`` heaps each."""
-    from sfo_repro.experiments import simulate
+    from sfo_repro.experiments import Execution, simulate
 
-    return simulate("physical", list(PHYSICAL_POLICIES), n_trials, perception="estimated", seed=seed,
-                    workers=workers, scheduler=scheduler, progress=progress)
+    return simulate("physical", list(PHYSICAL_POLICIES), n_trials, Execution() if execution is None else execution,
+                    perception="estimated")
 
 
 # ---------------------------------------------------------------------------

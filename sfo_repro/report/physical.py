@@ -126,13 +126,13 @@ def make_example_physical_csv(path: str | os.PathLike, seed: int = 0, *, workers
     config, so the file is reproducible from ``seed``.
     """
     from sfo_repro.attempt_log import COLUMNS, read_attempt_log
-    from sfo_repro.experiments import simulate
+    from sfo_repro.experiments import Execution, simulate
 
     path = Path(path)
     if path.exists():
         raise UserInputError(f"{path} already exists; not overwriting it")
-    log = simulate(settings.env, settings.policies, settings.n_trials, seed=seed, workers=workers,
-                   progress=progress)
+    log = simulate(settings.env, settings.policies, settings.n_trials,
+                   Execution(seed=seed, workers=workers, progress=progress))
     log = log.assign(notes=f"{settings.note}; SIM_VERSION {SIM_VERSION}")
     cols = [c.name for c in COLUMNS if c.name in log.columns]
     out = log[cols].copy()

@@ -16,27 +16,24 @@ from sfo_repro.environments import TABLE_II_ENVS
 from sfo_repro.errors import UserInputError
 from sfo_repro.policies import SIM_POLICIES
 
-from sfo_repro.experiments import PAPER
+from sfo_repro.experiments import PAPER, Execution
 
 #: Table III's radii, metres (the paper's), environment and policy (:data:`sfo_repro.experiments.PAPER`).
 TABLE_III_RADII = PAPER.table3_radii
 TABLE_III_ENV, TABLE_III_POLICY = PAPER.table3_env, PAPER.table3_policy
 
 
-def table2_runs(n_trials: int, *, seed: int = 0, workers: int = 1, scheduler: str | None = None,
-                envs: Sequence[str] = TABLE_II_ENVS, policies: Sequence[str] = SIM_POLICIES,
-                progress: bool = False, variant: str | None = None) -> pd.DataFrame:
+def table2_runs(n_trials: int, execution: Execution = Execution(), *, envs: Sequence[str] = TABLE_II_ENVS,
+                policies: Sequence[str] = SIM_POLICIES) -> pd.DataFrame:
     """Attempt log of ``n_trials`` heaps of each Table II policy in each
-    Table II environment (radius 0.015 m), one cached run per environment.
-    ``variant`` : a named modelling variant (:mod:`sfo_repro.variants`), None = the default model."""
+    Table II environment (radius 0.015 m), one cached run per environment."""
     from sfo_repro.experiments import simulate
 
-    return pd.concat([simulate(env, list(policies), n_trials, seed=seed, workers=workers, scheduler=scheduler,
-                               progress=progress, variant=variant) for env in envs], ignore_index=True)
+    return pd.concat([simulate(env, list(policies), n_trials, execution) for env in envs], ignore_index=True)
 
 
-def table3_runs(n_trials: int, radii: Sequence[float] = TABLE_III_RADII, *, seed: int = 0, workers: int = 1,
-                scheduler: str | None = None, progress: bool = False, variant: str | None = None) -> pd.DataFrame:
+def table3_runs(n_trials: int, radii: Sequence[float] = TABLE_III_RADII,
+                execution: Execution = Execution()) -> pd.DataFrame:
     """Attempt log of ``n_trials`` heaps of the circle policy in the placement
     environment for each radius (metres; one cached run per radius). The
     ``radius`` column tells the runs apart."""
@@ -48,16 +45,13 @@ def table3_runs(n_trials: int, radii: Sequence[float] = TABLE_III_RADII, *, seed
         raise UserInputError(f"parameter 'radii': a non-empty list of positive numbers of metres, got {radii!r}")
     if len(set(radii)) != len(radii):
         raise UserInputError(f"parameter 'radii': repeated radius in {radii!r}")
-    return pd.concat([simulate(TABLE_III_ENV, [TABLE_III_POLICY], n_trials, seed=seed, workers=workers,
-                               scheduler=scheduler, radius=float(r), progress=progress, variant=variant) for r in radii],
-                     ignore_index=True)
+    return pd.concat([simulate(TABLE_III_ENV, [TABLE_III_POLICY], n_trials, execution, radius=float(r))
+                      for r in radii], ignore_index=True)
 
 
-def table1_runs(n_trials: int, *, seed: int = 0, workers: int = 1, scheduler: str | None = None,
-                progress: bool = False, variant: str | None = None) -> pd.DataFrame:
+def table1_runs(n_trials: int, execution: Execution = Execution()) -> pd.DataFrame:
     """Attempt log of ``n_trials`` Markov heaps in the ``physical`` environment
     (one suction cup and one parallel jaw, like the robot of Table I)."""
     from sfo_repro.experiments import simulate
 
-    return simulate("physical", ["markov"], n_trials, seed=seed, workers=workers, scheduler=scheduler,
-                    progress=progress, variant=variant)
+    return simulate("physical", ["markov"], n_trials, execution)

@@ -45,22 +45,26 @@ COLUMNS = ("id", "claim", "variant", "direction", "magnitude", "effect_ratio", "
            "paper_value", "n_trials")
 
 
-def sensitivity_runs(n_trials: int, variants: Sequence[str] = SENSITIVITY_VARIANTS, *, seed: int = 0,
-                     workers: int = 1, scheduler: str | None = None, progress: bool = False) -> dict[str, pd.DataFrame]:
+def sensitivity_runs(n_trials: int, variants: Sequence[str] = SENSITIVITY_VARIANTS,
+                     execution=None) -> dict[str, pd.DataFrame]:
     """Table II's attempt log at ``n_trials`` heaps per cell under the
-    default model (key ``"default"``) and under each variant (cached runs)."""
+    default model (key ``"default"``) and under each variant (cached runs).
+    ``execution`` : seed, workers, scheduler, progress; its variant is not
+    used (the study sets each variant itself)."""
+    import dataclasses
+
+    from sfo_repro.experiments import Execution
     from sfo_repro.report import runs
 
-    out = {"default": runs.table2_runs(n_trials, seed=seed, workers=workers, scheduler=scheduler, progress=progress)}
+    ex = dataclasses.replace(Execution() if execution is None else execution, variant=None)
+    out = {"default": runs.table2_runs(n_trials, ex)}
     for name in variants:
         if name == EGAD_SET_VARIANT:
             envs = tuple("egad_prisms" if e == "egad" else e for e in runs.PAPER.table2_envs)
-            log = runs.table2_runs(n_trials, seed=seed, workers=workers, scheduler=scheduler, envs=envs,
-                                   progress=progress)
+            log = runs.table2_runs(n_trials, ex, envs=envs)
             log = log.assign(env=log["env"].replace({"egad_prisms": "egad"}))
         else:
-            log = runs.table2_runs(n_trials, seed=seed, workers=workers, scheduler=scheduler, progress=progress,
-                                   variant=name)
+            log = runs.table2_runs(n_trials, dataclasses.replace(ex, variant=name))
         out[name] = log
     return out
 
