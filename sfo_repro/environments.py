@@ -18,7 +18,7 @@ egad        egad        jaw_a, jaw_b (different)        none
 physical    sfo (fixed  suction, jaw                    6 porous (suction fails) + 6 placement;
             12, chosen                                  T_pick = 12 s per attempt; the robot's
             by rule)                                    world: a failed grasp moves what it
-                                                        touches (``SimSettings.robot_envs``)
+                                                        touches (``SimSettings.robot.robot_envs``)
 plain       sfo         suction, jaw                    none (base reliability)
 ==========  ==========  ==============================  =======================================
 """

@@ -3,7 +3,7 @@
 The paper leaves many constants open (environment.md lists them with our
 choices). A *variant* changes some of them and nothing else:
 
-- ``--set sim.exec_position_std=0.004`` (repeatable) overrides one field of
+- ``--set sim.outcome.exec_position_std=0.004`` (repeatable) overrides one field of
   the run description: ``sim.<field>`` (:class:`~sfo_repro.sim.settings.SimSettings`),
   ``planner.<field>`` or ``planner.<sub>.<field>``
   (:class:`~sfo_repro.planner.PlannerSettings` and its ``suction``, ``jaw``,
@@ -31,7 +31,7 @@ from sfo_repro.environments import ENVIRONMENTS
 from sfo_repro.errors import UserInputError
 
 #: Every registered environment (the registry's order), for the variants that give
-#: the simulated environments the robot world's effects (``sim.robot_envs``: by
+#: the simulated environments the robot world's effects (``sim.robot.robot_envs``: by
 #: default only ``physical``): a new environment is covered the day it is registered.
 _ALL_ENVS = list(ENVIRONMENTS)
 
@@ -41,18 +41,18 @@ _ALL_ENVS = list(ENVIRONMENTS)
 #: was run.
 VARIANTS: dict[str, dict[str, Any]] = {
     # execution noise: none (a perfect arm) and twice the default 2 mm / 2 deg
-    "exec_noise_0": {"sim.exec_position_std": 0.0, "sim.exec_angle_std": 0.0},
-    "exec_noise_4": {"sim.exec_position_std": 0.004, "sim.exec_angle_std": 0.06981317007977318},  # 4 deg
+    "exec_noise_0": {"sim.outcome.exec_position_std": 0.0, "sim.outcome.exec_angle_std": 0.0},
+    "exec_noise_4": {"sim.outcome.exec_position_std": 0.004, "sim.outcome.exec_angle_std": 0.06981317007977318},  # 4 deg
     # object friction shifted by Dex-Net's robust-metric friction sigma (0.1), down and up
-    "friction_minus_0.1": {"sim.object_friction_shift": -0.1},
-    "friction_plus_0.1": {"sim.object_friction_shift": 0.1},
+    "friction_minus_0.1": {"sim.outcome.object_friction_shift": -0.1},
+    "friction_plus_0.1": {"sim.outcome.object_friction_shift": 0.1},
     # the world's suction seal tolerance: half and 1.5 x Dex-Net 3.0's "about 10 %"
-    "seal_5pct": {"sim.seal_tolerance": 0.05},
-    "seal_15pct": {"sim.seal_tolerance": 0.15},
+    "seal_5pct": {"sim.outcome.seal_tolerance": 0.05},
+    "seal_15pct": {"sim.outcome.seal_tolerance": 0.15},
     # the robot world's effects in every environment, one at a time
-    "depth_noise_on": {"sim.robot_envs": _ALL_ENVS, "sim.depth_noise_model": "gqcnn_gp",
-                       "sim.contact_disturbance": False},
-    "contact_on": {"sim.robot_envs": _ALL_ENVS, "sim.contact_disturbance": True, "sim.depth_noise_model": "none"},
+    "depth_noise_on": {"sim.robot.robot_envs": _ALL_ENVS, "sim.robot.depth_noise_model": "gqcnn_gp",
+                       "sim.robot.contact_disturbance": False},
+    "contact_on": {"sim.robot.robot_envs": _ALL_ENVS, "sim.robot.contact_disturbance": True, "sim.robot.depth_noise_model": "none"},
     # the planner's sampling budget: half and double the cross-entropy samples
     "budget_half": {"planner.cem.n_seed_samples": 125, "planner.cem.n_gmm_samples": 50},
     "budget_double": {"planner.cem.n_seed_samples": 500, "planner.cem.n_gmm_samples": 200},
@@ -60,9 +60,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "ranking_analytic": {"planner.ranking": "analytic"},
     # the physical emulation's effects switched one at a time in the robot world only
     # (environment.md, "Physical emulation"; its defaults: no depth noise, contact on)
-    "physical_depth_noise_gp": {"sim.depth_noise_model": "gqcnn_gp"},
-    "physical_depth_noise_gqcnn": {"sim.depth_noise_model": "gqcnn"},
-    "physical_no_contact": {"sim.contact_disturbance": False},
+    "physical_depth_noise_gp": {"sim.robot.depth_noise_model": "gqcnn_gp"},
+    "physical_depth_noise_gqcnn": {"sim.robot.depth_noise_model": "gqcnn"},
+    "physical_no_contact": {"sim.robot.contact_disturbance": False},
 }
 
 #: Settings a variant may change, by the first component of its path.
@@ -70,9 +70,9 @@ ROOTS = ("sim", "planner", "timing", "policy", "segmentation", "tracking")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"sim.exec_position_std=0.004"`` -> ``("sim.exec_position_std", 0.004)``."""
+    """``"sim.outcome.exec_position_std=0.004"`` -> ``("sim.outcome.exec_position_std", 0.004)``."""
     if "=" not in text:
-        raise UserInputError(f"--set {text!r}: expected PATH=VALUE, e.g. sim.exec_position_std=0.004")
+        raise UserInputError(f"--set {text!r}: expected PATH=VALUE, e.g. sim.outcome.exec_position_std=0.004")
     path, raw = (x.strip() for x in text.split("=", 1))
     if not path or path.split(".")[0] not in ROOTS or len(path.split(".")) < 2:
         raise UserInputError(f"--set {text!r}: the path must start with one of {', '.join(r + '.' for r in ROOTS)} "

@@ -49,7 +49,7 @@ def test_bench_reports_every_figure_for_both_modes(tiny):
 
 
 def test_naive_settles_a_fixed_length_and_optimised_stops_at_rest(tiny):
-    cap = SimSettings().resettle_max_steps
+    cap = SimSettings().heap.resettle_max_steps
     naive, opt = tiny["envs"]["both"]["naive"], tiny["envs"]["both"]["optimised"]
     assert naive["settle_steps"] == naive["picks"] * cap
     assert 0 < opt["settle_steps"] < opt["picks"] * cap

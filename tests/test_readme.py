@@ -42,8 +42,8 @@ TINY: dict[str, list[str]] = {
         [f"{SFO} simulate --env physical --policy cache,cluster --perception estimated --trials 1 --out runs/est"],
     "sfo-repro simulate --env type --policy cache --trials 50 --persist-cache --out runs/p":
         [f"{SFO} simulate --env type --policy cache --trials 2 --persist-cache --out runs/p"],
-    "sfo-repro simulate --env both --policy markov,swap --trials 50 --set sim.exec_position_std=0.004 --out runs/noise4":
-        [f"{SFO} simulate --env both --policy markov,swap --trials 1 --set sim.exec_position_std=0.004 --out runs/noise4"],
+    "sfo-repro simulate --env both --policy markov,swap --trials 50 --set sim.outcome.exec_position_std=0.004 --out runs/noise4":
+        [f"{SFO} simulate --env both --policy markov,swap --trials 1 --set sim.outcome.exec_position_std=0.004 --out runs/noise4"],
     "sfo-repro train-embedding --out /tmp/weights":
         [f"{SFO} train-embedding --out {{tmp}}/weights --objects 12 --epochs 1 --views 2 --quiet"],
     "sfo-repro calibrate-planner --out /tmp/calibration.json":

@@ -66,7 +66,7 @@ def test_same_description_same_digest():
 
 
 #: Fields whose values are names from a fixed list: another valid name.
-CHOICES = {"sim.depth_noise_model": "gqcnn_gp", "sim.robot_envs": ("physical", "both")}
+CHOICES = {"sim.robot.depth_noise_model": "gqcnn_gp", "sim.robot.robot_envs": ("physical", "both")}
 
 
 @pytest.mark.parametrize("path,value", LEAVES, ids=[p for p, _ in LEAVES])
@@ -98,8 +98,8 @@ def test_object_set_and_environment_contents_change_the_digest(monkeypatch):
 
 def test_run_folders_of_two_variants_differ_and_record_the_variant(tmp_path, monkeypatch):
     monkeypatch.setenv("SFO_REPRO_CACHE", str(tmp_path))
-    noisy = apply_variant(BASE, ["sim.exec_position_std=0.004"])
-    assert noisy.sim.exec_position_std == 0.004 and noisy.variant == "set:sim.exec_position_std=0.004"
+    noisy = apply_variant(BASE, ["sim.outcome.exec_position_std=0.004"])
+    assert noisy.sim.outcome.exec_position_std == 0.004 and noisy.variant == "set:sim.outcome.exec_position_std=0.004"
     monkeypatch.setattr("sfo_repro.run.spec._object_set_hash", lambda name: H)
     assert run_dir_for(noisy) != run_dir_for(BASE)
     run = RunDir(tmp_path / "r")
@@ -107,7 +107,7 @@ def test_run_folders_of_two_variants_differ_and_record_the_variant(tmp_path, mon
     run.check_config(noisy, H)
     recorded = json.loads((run.root / "run.json").read_text())
     assert recorded["config"]["variant"] == noisy.variant
-    assert recorded["config"]["sim"]["exec_position_std"] == 0.004
+    assert recorded["config"]["sim"]["outcome"]["exec_position_std"] == 0.004
     assert recorded["digest"] == noisy.digest(H)
     with pytest.raises(UserInputError, match="exec_position_std"):
         run.check_config(BASE, H)  # a run folder never mixes variants
@@ -115,16 +115,16 @@ def test_run_folders_of_two_variants_differ_and_record_the_variant(tmp_path, mon
 
 def test_assignments_parse_json_values_and_check_types():
     assert parse_assignment("planner.cem.n_seed_samples=500") == ("planner.cem.n_seed_samples", 500)
-    assert parse_assignment("sim.placement_ring_contacts=true") == ("sim.placement_ring_contacts", True)
-    assert apply_overrides(BASE, {"sim.exec_position_std": 0}).sim.exec_position_std == 0.0  # int -> float
-    for bad in ("sim.no_such_field=1", "world.x=1", "sim.exec_position_std", "sim.solver_iterations=1.5",
+    assert parse_assignment("sim.outcome.placement_ring_contacts=true") == ("sim.outcome.placement_ring_contacts", True)
+    assert apply_overrides(BASE, {"sim.outcome.exec_position_std": 0}).sim.outcome.exec_position_std == 0.0  # int -> float
+    for bad in ("sim.no_such_field=1", "world.x=1", "sim.outcome.exec_position_std", "sim.physics.solver_iterations=1.5",
                 "planner.cem=3"):
         with pytest.raises(UserInputError):
             apply_variant(BASE, [bad])
     with pytest.raises(UserInputError, match="unknown variant"):
         apply_variant(BASE, None, "no-such-variant")
     assert apply_variant(BASE, None, None) is BASE
-    assert variant_label(["sim.near=0.2", "timing.exec_s=2"]) == variant_label(["timing.exec_s=2", "sim.near=0.2"])
+    assert variant_label(["sim.camera.near=0.2", "timing.exec_s=2"]) == variant_label(["timing.exec_s=2", "sim.camera.near=0.2"])
 
 
 def test_defaults_are_the_settings_classes_defaults():

@@ -9,6 +9,7 @@ from sfo_repro.grippers import ParallelJaw, SuctionGripper
 from sfo_repro.objects.model import make_object
 from sfo_repro.records import FAILURE_MODES, Grasp, HiddenProperties
 from sfo_repro.sim import Heap, SimSettings, Simulator
+from sfo_repro.sim.settings import settings_with
 from sfo_repro.sim.outcome import JAW_PRIORITY, SUCTION_PRIORITY, FaceLocator, contacted_faces
 
 MARGIN = 0.001  # Bullet's collision margin around convex hulls: bodies rest this high
@@ -50,7 +51,7 @@ def jaw(x, y, z, axis=(1.0, 0.0, 0.0), width=None):
 
 @pytest.fixture(scope="module")
 def sim():
-    with Simulator(SimSettings(exec_position_std=0.0, exec_angle_std=0.0)) as s:
+    with Simulator(settings_with(exec_position_std=0.0, exec_angle_std=0.0)) as s:
         yield s
 
 
@@ -94,12 +95,12 @@ def test_pick_of_a_body_another_leans_on_resettles(sim):
     1 mm apart) makes the pick settle the heap again."""
     ext = (0.06, 0.06, 0.04)
     gap = 0.001
-    assert gap < sim.settings.resettle_contact_distance
+    assert gap < sim.settings.heap.resettle_contact_distance
     load(sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.06 + gap + 2 * MARGIN), None)])
     sim.perf = {}
     try:
         assert sim.execute(suction(0.0, 0.0, 0.04), CUP, RNG).success
-        assert sim.perf["settle_steps"] >= sim.settings.settle_check_every
+        assert sim.perf["settle_steps"] >= sim.settings.heap.settle_check_every
     finally:
         sim.perf = None
     assert sim.heap_at_rest()
@@ -355,8 +356,8 @@ NO_NOISE = dict(exec_position_std=0.0, exec_angle_std=0.0)
 def test_failed_jaw_closing_moves_the_object_it_touches():
     ext = (0.02, 0.04, 0.04)
     coded = HiddenProperties(ungraspable_by=frozenset({"jaw"}))
-    with Simulator(SimSettings(**NO_NOISE)) as sim:
-        assert sim.settings.contact_disturbance
+    with Simulator(settings_with(**NO_NOISE)) as sim:
+        assert sim.settings.robot.contact_disturbance
         load_robot(sim, [(box(0, ext), on_floor(ext, x=0.012), coded)])
         v = sim.version
         out = sim.execute(jaw(0.0, 0.0, 0.025, width=0.04), JAW, RNG)
@@ -377,7 +378,7 @@ def lying_cylinder(i, radius=0.02, length=0.08, mass=0.1):
 def test_failed_suction_pushes_a_curved_surface_aside():
     r = 0.02
     porous = HiddenProperties(porous=True)
-    with Simulator(SimSettings(**NO_NOISE)) as sim:
+    with Simulator(settings_with(**NO_NOISE)) as sim:
         load_robot(sim, [(lying_cylinder(0, r), (0.0, 0.0, r + MARGIN), porous)])
         (x0, _, _), _ = sim.pose(0)
         # the cup comes down near the side: its rim meets the curved surface where the
@@ -394,7 +395,7 @@ def test_failed_suction_on_a_flat_top_moves_nothing():
     """The cup stops at its contact point: pressed straight down onto a box
     resting on the floor, it pushes nothing aside."""
     ext = (0.06, 0.06, 0.02)
-    with Simulator(SimSettings(**NO_NOISE)) as sim:
+    with Simulator(settings_with(**NO_NOISE)) as sim:
         load_robot(sim, [(box(0, ext), on_floor(ext), HiddenProperties(porous=True))])
         before = poses(sim)
         assert sim.execute(suction(0.0, 0.0, 0.02), CUP, RNG).failure_mode == "porous_surface"
@@ -404,7 +405,7 @@ def test_failed_suction_on_a_flat_top_moves_nothing():
 def test_contact_off_leaves_the_heap_unchanged_bit_for_bit():
     ext = (0.02, 0.04, 0.04)
     coded = HiddenProperties(ungraspable_by=frozenset({"jaw"}))
-    with Simulator(SimSettings(contact_disturbance=False, **NO_NOISE)) as sim:
+    with Simulator(settings_with(contact_disturbance=False, **NO_NOISE)) as sim:
         load_robot(sim, [(box(0, ext), on_floor(ext, x=0.012), coded)])
         v, before, depth = sim.version, poses(sim), sim.observe().depth
         out = sim.execute(jaw(0.0, 0.0, 0.025, width=0.04), JAW, RNG)
@@ -419,7 +420,7 @@ def test_outcome_is_decided_before_the_contact():
     coded = HiddenProperties(ungraspable_by=frozenset({"jaw"}))
     outs = []
     for on in (True, False):
-        with Simulator(SimSettings(contact_disturbance=on, **NO_NOISE)) as sim:
+        with Simulator(settings_with(contact_disturbance=on, **NO_NOISE)) as sim:
             load_robot(sim, [(box(0, ext), on_floor(ext, x=0.012), coded)])
             outs.append(sim.execute(jaw(0.0, 0.0, 0.025, width=0.04), JAW, np.random.default_rng(3)))
     assert outs[0] == outs[1]
@@ -466,7 +467,7 @@ def test_failed_grasps_in_real_heaps_move_what_they_touch_and_are_deterministic(
 
 
 def test_world_seal_tolerance_overrides_the_cups_own():
-    """``SimSettings.seal_tolerance`` changes the world's seal check, not the cup:
+    """``SimSettings.outcome.seal_tolerance`` changes the world's seal check, not the cup:
     a flat face tilted by 10 deg stretches the cup's springs by 7.1 % (its
     cone springs most), inside the cup's 10 % but outside 5 %; 20 deg
     (14.8 %) is outside 10 % and inside 20 %."""
@@ -479,13 +480,13 @@ def test_world_seal_tolerance_overrides_the_cups_own():
             return s.execute(suction(0.0, 0.0, 0.04, approach=(np.sin(t), 0.0, -np.cos(t))), CUP, RNG)
 
     still = dict(exec_position_std=0.0, exec_angle_std=0.0)
-    assert outcome(SimSettings(**still), 10).success
-    assert outcome(SimSettings(**still, seal_tolerance=0.05), 10).failure_mode == "uneven_surface"
-    assert outcome(SimSettings(**still), 20).failure_mode == "uneven_surface"
-    assert outcome(SimSettings(**still, seal_tolerance=0.20), 20).success
+    assert outcome(settings_with(**still), 10).success
+    assert outcome(settings_with(**still, seal_tolerance=0.05), 10).failure_mode == "uneven_surface"
+    assert outcome(settings_with(**still), 20).failure_mode == "uneven_surface"
+    assert outcome(settings_with(**still, seal_tolerance=0.20), 20).success
     assert CUP.seal_tolerance == 0.10 and SimSettings().seal_limit(CUP.seal_tolerance) == 0.10
     with pytest.raises(ValueError):
-        SimSettings(seal_tolerance=0.0)
+        settings_with(seal_tolerance=0.0)
 
 
 def test_object_friction_shift_reaches_pybullet_and_the_friction_cone():
@@ -501,12 +502,12 @@ def test_object_friction_shift_reaches_pybullet_and_the_friction_cone():
     zmin = float(model.vertices[:, 2].min())
     results = {}
     for shift in (0.0, -0.1):
-        with Simulator(SimSettings(exec_position_std=0.0, exec_angle_std=0.0, object_friction_shift=shift)) as s:
+        with Simulator(settings_with(exec_position_std=0.0, exec_angle_std=0.0, object_friction_shift=shift)) as s:
             load(s, [(model, (0.0, 0.0, -zmin + MARGIN), None)])
             uid = s._slot_uid[0]
             assert p.getDynamicsInfo(uid, -1, physicsClientId=s._client)[1] == pytest.approx(0.5 + shift)
             results[shift] = s.execute(jaw(0.0, 0.0, 0.012), JAW, RNG)
     assert results[0.0].success
     assert results[-0.1].failure_mode == "insufficient_friction"
-    assert SimSettings(object_friction_shift=-0.6).object_friction(0.5) == MIN_OBJECT_FRICTION
+    assert settings_with(object_friction_shift=-0.6).object_friction(0.5) == MIN_OBJECT_FRICTION
     assert SimSettings().object_friction(0.37) == 0.37

@@ -12,7 +12,7 @@ from sfo_repro.objects.model import make_object
 from sfo_repro.records import HiddenProperties
 from sfo_repro.sim import Heap, SimSettings, Simulator, choose_objects, generate_heap
 from sfo_repro.sim.camera import camera_pose, intrinsics, noise_field, noisy_depth, zbuffer_to_depth
-from sfo_repro.sim.settings import DEPTH_NOISE_MODELS
+from sfo_repro.sim.settings import DEPTH_NOISE_MODELS, settings_with
 
 UP = (0.0, 0.0, 0.0, 1.0)
 
@@ -99,7 +99,7 @@ def test_segmentation_matches_intrinsics_for_thin_plates(sim):
     top = 0.1
     K = intrinsics(sim.settings)
     rows, cols = np.indices((K.height, K.width), dtype=float)
-    z = sim.settings.camera_height - top
+    z = sim.settings.camera.camera_height - top
     rng = np.random.default_rng(5)
     mismatch = {(0.0, 0.0): 0, (0.5, 0.0): 0, (-0.5, 0.0): 0, (0.0, 0.5): 0, (0.0, -0.5): 0}
     n_inside = 0
@@ -131,7 +131,7 @@ def test_observation_cache_returns_copies(sim):
 
 def test_depth_noise_needs_rng_and_is_reproducible():
     ext = (0.05, 0.05, 0.05)
-    with Simulator(SimSettings(depth_noise_std=0.001)) as s:
+    with Simulator(settings_with(depth_noise_std=0.001)) as s:
         s.load(one_box_heap(ext, (0.0, 0.0, 0.026)), [box(0, ext)])
         with pytest.raises(ValueError):
             s.observe()
@@ -151,7 +151,7 @@ def robot_box_heap(ext, pos, env="physical"):
 @pytest.mark.parametrize("model", [m for m in DEPTH_NOISE_MODELS if m != "none"])
 def test_noise_on_two_observations_of_an_unchanged_heap_differ(model):
     ext = (0.05, 0.05, 0.05)
-    with Simulator(SimSettings(depth_noise_model=model, depth_noise_gp_rate=1.0)) as s:
+    with Simulator(settings_with(depth_noise_model=model, depth_noise_gp_rate=1.0)) as s:
         s.load(robot_box_heap(ext, (0.0, 0.0, 0.026)), [box(0, ext)])
         assert s.noisy
         v = s.version
@@ -169,8 +169,8 @@ def test_noise_on_two_observations_of_an_unchanged_heap_differ(model):
 
 def test_noise_off_two_observations_are_equal():
     ext = (0.05, 0.05, 0.05)
-    for settings, env in ((SimSettings(depth_noise_model="none"), "physical"),
-                          (SimSettings(depth_noise_model="gqcnn_gp"), "both")):  # "both" is no robot world
+    for settings, env in ((settings_with(depth_noise_model="none"), "physical"),
+                          (settings_with(depth_noise_model="gqcnn_gp"), "both")):  # "both" is no robot world
         with Simulator(settings) as s:
             s.load(robot_box_heap(ext, (0.0, 0.0, 0.026), env=env), [box(0, ext)])
             assert not s.noisy
@@ -180,13 +180,13 @@ def test_noise_off_two_observations_are_equal():
 
 def test_default_world_effects_only_in_robot_envs():
     s = SimSettings()
-    assert s.robot_envs == ("physical",) and s.robot_world("physical") and not s.robot_world("plain")
-    assert s.depth_noise_model == "none" and s.contact_disturbance
-    assert SimSettings(robot_envs="physical,plain").robot_envs == ("physical", "plain")
-    assert SimSettings(depth_noise_model="gqcnn").digest() != s.digest()
-    assert SimSettings(contact_disturbance=False).digest() != s.digest()
+    assert s.robot.robot_envs == ("physical",) and s.robot_world("physical") and not s.robot_world("plain")
+    assert s.robot.depth_noise_model == "none" and s.robot.contact_disturbance
+    assert settings_with(robot_envs="physical,plain").robot.robot_envs == ("physical", "plain")
+    assert settings_with(depth_noise_model="gqcnn").digest() != s.digest()
+    assert settings_with(contact_disturbance=False).digest() != s.digest()
     with pytest.raises(ValueError):
-        SimSettings(depth_noise_model="kinect")
+        settings_with(depth_noise_model="kinect")
 
 
 def test_noise_field_is_coarse_and_smooth():
@@ -203,7 +203,7 @@ def test_noise_field_is_coarse_and_smooth():
 
 def test_gqcnn_noise_scales_the_whole_image():
     depth = np.full((8, 12), 0.5, dtype=np.float32)
-    s = SimSettings(depth_noise_model="gqcnn", depth_noise_gp_rate=0.0)  # the Gamma factor alone
+    s = settings_with(depth_noise_model="gqcnn", depth_noise_gp_rate=0.0)  # the Gamma factor alone
     out = noisy_depth(depth, s, np.random.default_rng(4))
     factor = np.random.default_rng(4).gamma(1000.0, 1 / 1000.0)
     np.testing.assert_allclose(out, np.float32(0.5 * factor), rtol=1e-6)
@@ -220,8 +220,8 @@ def test_heap_invariants(sim):
     assert sim.remaining == tuple(range(heap.n_objects))
     s = sim.settings
     for pos, quat in heap.poses:
-        assert abs(pos[0]) < s.bin_inner_x / 2 and abs(pos[1]) < s.bin_inner_y / 2
-        assert 0 < pos[2] < s.bin_wall_height
+        assert abs(pos[0]) < s.bin.bin_inner_x / 2 and abs(pos[1]) < s.bin.bin_inner_y / 2
+        assert 0 < pos[2] < s.bin.bin_wall_height
         assert abs(np.linalg.norm(quat) - 1) < 1e-6
     obs = sim.observe()
     seg, depth = obs.segmentation, obs.depth
@@ -439,7 +439,7 @@ def test_runner_draws_depth_noise_per_attempt_and_keeps_common_random_numbers():
         out, _ = run_trial(episode, heap, make_policy(policy), seed=config.seed, trial=0, timing=config.timing)
         return [{k: v for k, v in asdict(r).items() if k != "wall_s"} for r in out]
 
-    with Simulator(SimSettings(depth_noise_model="gqcnn_gp")) as sim:
+    with Simulator(settings_with(depth_noise_model="gqcnn_gp")) as sim:
         heap = make_heap(sim, config, 0, objects)
         a, b, c = rows(sim, heap, "markov"), rows(sim, heap, "markov"), rows(sim, heap, "cluster")
     assert a == b and len(a) >= 1

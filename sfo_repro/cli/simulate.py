@@ -44,7 +44,7 @@ def register(sub) -> None:
                         "can); its trials then run in trial order in this process, whatever --workers")
     p.add_argument("--set", action="append", default=None, metavar="PATH=VALUE", dest="assignments",
                    help="a modelling variant: override one setting of the run description (repeatable), e.g. "
-                        "sim.exec_position_std=0.004, planner.cem.n_seeds=500, timing.exec_s=2.0; the value is a "
+                        "sim.outcome.exec_position_std=0.004, planner.cem.n_seeds=500, timing.exec_s=2.0; the value is a "
                         "JSON literal; recorded in run.json (see sfo_repro/variants.py)")
     p.add_argument("--variant", default=None, metavar="NAME",
                    help="a named modelling variant (sfo_repro.variants.VARIANTS), applied before --set")

@@ -49,7 +49,7 @@ class JawSettings:
     palm_margin : metres; the planner keeps the highest observed point under
         the palm at least this far below the palm (``finger_depth`` above the
         fingertips). The simulator allows 3 mm above the palm
-        (``SimSettings.interference_clearance``) for Bullet's margin; the
+        (``SimSettings.outcome.interference_clearance``) for Bullet's margin; the
         executed grasp's height is off by N(0, 2 mm) and a 2 deg tilt moves
         the palm's ends by ~1 mm, so 3 mm here keeps a palm collision below
         ~1 % of executions of a grasp planned at the limit. (Finger

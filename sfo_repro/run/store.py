@@ -89,7 +89,7 @@ class RunDir:
 
 
 def _differences(have, want, prefix: str = "") -> list[str]:
-    """Dotted paths at which two descriptions differ (``config.sim.time_step``)."""
+    """Dotted paths at which two descriptions differ (``config.sim.physics.time_step``)."""
     if isinstance(have, dict) and isinstance(want, dict):
         out = []
         for k in sorted(set(have) | set(want)):

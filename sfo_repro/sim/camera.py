@@ -39,7 +39,7 @@ from sfo_repro.sim.settings import SimSettings
 
 def intrinsics(settings: SimSettings) -> CameraIntrinsics:
     """The camera's pinhole intrinsics (pixels)."""
-    W, H = settings.image_width, settings.image_height
+    W, H = settings.camera.image_width, settings.camera.image_height
     f = settings.fy
     return CameraIntrinsics(width=W, height=H, fx=f, fy=f, cx=W / 2.0, cy=H / 2.0 - 1.0)
 
@@ -47,7 +47,7 @@ def intrinsics(settings: SimSettings) -> CameraIntrinsics:
 def camera_pose(settings: SimSettings) -> np.ndarray:
     """(4, 4) float64 camera-to-world transform."""
     T = np.diag([1.0, -1.0, -1.0, 1.0])
-    T[2, 3] = settings.camera_height
+    T[2, 3] = settings.camera.camera_height
     return T
 
 
@@ -61,12 +61,12 @@ def zbuffer_to_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray
 
 
 def _matrices(settings: SimSettings):
-    h = settings.camera_height
+    h = settings.camera.camera_height
     # up = world +y makes the image's "up" world +y, i.e. rows grow toward -y.
     view = p.computeViewMatrix(cameraEyePosition=[0, 0, h], cameraTargetPosition=[0, 0, 0], cameraUpVector=[0, 1, 0])
     proj = p.computeProjectionMatrixFOV(
-        fov=settings.fov_y_deg, aspect=settings.image_width / settings.image_height,
-        nearVal=settings.near, farVal=settings.far,
+        fov=settings.camera.fov_y_deg, aspect=settings.camera.image_width / settings.camera.image_height,
+        nearVal=settings.camera.near, farVal=settings.camera.far,
     )
     return view, proj
 
@@ -79,11 +79,11 @@ def render(client: int, settings: SimSettings, uid_to_slot: np.ndarray) -> Obser
         ``uid`` or -1 (bin, removed bodies). Pixels showing nothing are -1.
     """
     view, proj = _matrices(settings)
-    W, H = settings.image_width, settings.image_height
+    W, H = settings.camera.image_width, settings.camera.image_height
     _, _, _, zbuf, seg = p.getCameraImage(
         W, H, viewMatrix=view, projectionMatrix=proj, renderer=p.ER_TINY_RENDERER, physicsClientId=client,
     )
-    depth = zbuffer_to_depth(np.reshape(zbuf, (H, W)), settings.near, settings.far)
+    depth = zbuffer_to_depth(np.reshape(zbuf, (H, W)), settings.camera.near, settings.camera.far)
     uids = np.reshape(np.asarray(seg, dtype=np.int64), (H, W))
     lookup = np.concatenate([np.asarray(uid_to_slot, dtype=np.int32), [-1]])
     # uid -1 (nothing) indexes the appended -1; unknown uids map to -1 too.
@@ -107,22 +107,22 @@ def noise_field(shape: tuple[int, int], sigma: float, scaling: float, rng: np.ra
 
 
 def noisy_depth(depth: np.ndarray, settings: SimSettings, rng: np.random.Generator) -> np.ndarray:
-    """The camera's depth image under ``settings.depth_noise_model``.
+    """The camera's depth image under ``settings.robot.depth_noise_model``.
 
     depth : (H, W) float32 exact depth, metres. Returns a new (H, W) float32
     array (a copy of ``depth`` for ``"none"``). Draws, in this order: for
     ``"gqcnn"`` one Gamma factor and one uniform (field or not), then the
     field's ``(H // s) * (W // s)`` normals when it is applied.
     """
-    model = settings.depth_noise_model
+    model = settings.robot.depth_noise_model
     d = np.asarray(depth, dtype=np.float64)
     if model == "none":
         return np.array(depth, dtype=np.float32, copy=True)
     field_on = True
     if model == "gqcnn":
-        k = settings.depth_noise_gamma_shape
+        k = settings.robot.depth_noise_gamma_shape
         d = d * rng.gamma(k, 1.0 / k)
-        field_on = bool(rng.random() < settings.depth_noise_gp_rate)
+        field_on = bool(rng.random() < settings.robot.depth_noise_gp_rate)
     if field_on:
-        d = d + noise_field(d.shape, settings.depth_noise_gp_sigma, settings.depth_noise_gp_scaling, rng)
+        d = d + noise_field(d.shape, settings.robot.depth_noise_gp_sigma, settings.robot.depth_noise_gp_scaling, rng)
     return d.astype(np.float32)

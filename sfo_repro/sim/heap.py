@@ -259,18 +259,18 @@ def random_quaternion(rng: np.random.Generator) -> tuple[float, float, float, fl
 
 def _drop_pose(sim, rng: np.random.Generator) -> tuple[np.ndarray, tuple]:
     s = sim.settings
-    hx, hy = s.bin_inner_x / 2 - s.drop_margin, s.bin_inner_y / 2 - s.drop_margin
-    pos = np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy), s.drop_height])
+    hx, hy = s.bin.bin_inner_x / 2 - s.heap.drop_margin, s.bin.bin_inner_y / 2 - s.heap.drop_margin
+    pos = np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy), s.heap.drop_height])
     return pos, random_quaternion(rng)
 
 
 def _drop(sim, model: ObjectModel, bit: int, others: list[int], rng: np.random.Generator) -> int:
     pos, orn = _drop_pose(sim, rng)
     uid = sim.spawn(model, pos, orn, group_bit=bit)
-    for _ in range(sim.settings.drop_lift_tries):
+    for _ in range(sim.settings.heap.drop_lift_tries):
         if not sim.overlapping(uid, others):
             break
-        pos = pos + np.array([0.0, 0.0, sim.settings.drop_lift_step])
+        pos = pos + np.array([0.0, 0.0, sim.settings.heap.drop_lift_step])
         sim.despawn(uid)
         uid = sim.spawn(model, pos, orn, group_bit=bit)
     return uid
@@ -312,10 +312,10 @@ def generate_heap(
     uids: list[int] = []
     for k, model in enumerate(models):
         uids.append(_drop(sim, model, k + 1, uids, place_rng))
-        sim.step(s.drop_interval_steps)
-    sim.settle(uids, s.settle_max_steps)
+        sim.step(s.heap.drop_interval_steps)
+    sim.settle(uids, s.heap.settle_max_steps)
     alive = [True] * len(models)
-    for _ in range(s.max_redrops):
+    for _ in range(s.heap.max_redrops):
         out = [k for k in range(len(models)) if alive[k] and not sim.inside_bin(uids[k])]
         if not out:
             break
@@ -323,8 +323,8 @@ def generate_heap(
             sim.despawn(uids[k])
             others = [u for j, u in enumerate(uids) if alive[j] and j != k]
             uids[k] = _drop(sim, models[k], k + 1, others, place_rng)
-            sim.step(s.drop_interval_steps)
-        sim.settle([u for j, u in enumerate(uids) if alive[j]], s.settle_max_steps)
+            sim.step(s.heap.drop_interval_steps)
+        sim.settle([u for j, u in enumerate(uids) if alive[j]], s.heap.settle_max_steps)
     for k in range(len(models)):
         if alive[k] and not sim.inside_bin(uids[k]):
             alive[k] = False

@@ -35,7 +35,7 @@ target is the body the axis ray hits first; ``c`` its hit point.
    cup.cone_height_ratio * cup_diameter``; rest ``sqrt(r^2 + h^2)``) must
    all stay within the world's seal tolerance (relative) of their rest
    length: ``SimSettings.seal_limit(cup.seal_tolerance)``, the cup's own
-   10 % unless ``SimSettings.seal_tolerance`` overrides it.
+   10 % unless ``SimSettings.outcome.seal_tolerance`` overrides it.
 8. ``broken_seal`` -- the weight ``m g`` exceeds ``vacuum_force``, or the
    gravity torque about the contact ``m g |(com - c)_xy|`` exceeds
    ``torque_limit``.
@@ -236,7 +236,7 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
     p0 = np.asarray(grasp.position, dtype=np.float64)
     a = _unit(grasp.approach)
     origins = np.vstack([p0, p0 + ring_offsets(a, cup)])
-    L = s.ray_standoff
+    L = s.outcome.ray_standoff
     hits = scene.cast_rays(origins - a * L, origins + a * L)
     target = int(hits.slot[0])
     if target < 0:
@@ -245,7 +245,7 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
     ring_slot, ring_pt = hits.slot[1:], hits.point[1:]
     height = (c - ring_pt) @ a  # > 0: the hit lies above the contact plane
     other = ring_slot != target
-    blocked = other & (ring_slot != NOTHING) & (height > s.interference_clearance)
+    blocked = other & (ring_slot != NOTHING) & (height > s.outcome.interference_clearance)
     if blocked.any():
         return _fail("grasp_interference", target, grasp)
     hidden = scene.hidden(target)
@@ -253,7 +253,7 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
         return _fail("porous_surface", target, grasp)
     if cup.name in hidden.ungraspable_by:
         return _fail("gripper_type", target, grasp)
-    contacts = np.vstack([c, ring_pt[~other]]) if s.placement_ring_contacts else c[None, :]
+    contacts = np.vstack([c, ring_pt[~other]]) if s.outcome.placement_ring_contacts else c[None, :]
     if _placement_hit(scene, target, cup.name, contacts):
         return _fail("gripper_placement", target, grasp)
     if other.any():
@@ -261,7 +261,7 @@ def evaluate_suction(scene: Scene, grasp: Grasp, cup: SuctionGripper) -> Outcome
     if float(suction_stretch(c, ring_pt, a, cup)) > s.seal_limit(cup.seal_tolerance):
         return _fail("uneven_surface", target, grasp)
     model = scene.model(target)
-    weight = model.mass * s.gravity
+    weight = model.mass * s.physics.gravity
     com, _ = scene.pose(target)
     lever = float(np.linalg.norm((np.asarray(com) - c)[:2]))
     if weight > cup.vacuum_force or weight * lever > cup.torque_limit:
@@ -281,10 +281,10 @@ def evaluate_jaw(scene: Scene, grasp: Grasp, jaw: ParallelJaw) -> Outcome:
     w_dir = np.cross(a, b)
     opening = jaw.max_opening if grasp.width is None else min(jaw.max_opening, grasp.width + 2 * jaw.pre_open_gap)
     half = opening / 2
-    L = s.ray_standoff
+    L = s.outcome.ray_standoff
 
     # target: axis ray first, then the closing rays from the open fingers
-    axis_hit = scene.cast_rays((p0 - a * L)[None], (p0 + a * s.jaw_target_depth)[None])
+    axis_hit = scene.cast_rays((p0 - a * L)[None], (p0 + a * s.outcome.jaw_target_depth)[None])
     target = int(axis_hit.slot[0])
     if target < 0:
         closing = scene.cast_rays(np.vstack([p0 + b * half, p0 - b * half]), np.vstack([p0, p0]))
@@ -293,7 +293,7 @@ def evaluate_jaw(scene: Scene, grasp: Grasp, jaw: ParallelJaw) -> Outcome:
             return _fail("missed_object", None, grasp)
         target = max(cand)[1]  # the one reached last, i.e. nearest the centre
 
-    P = s.jaw_probe_half_span
+    P = s.outcome.jaw_probe_half_span
     probe = scene.cast_rays(np.vstack([p0 + b * P, p0 - b * P]), np.vstack([p0 - b * P, p0 + b * P]), slot=target)
     if (probe.slot != target).any():
         return _fail("missed_object", target, grasp)
@@ -336,13 +336,13 @@ def jaw_descent_blocked(scene: Scene, p0, a, b, w_dir, jaw: ParallelJaw, half: f
             for w in across:
                 ends.append(p0 + sign * along * b + w * w_dir)
     fingers = np.array(ends)
-    L = s.ray_standoff
+    L = s.outcome.ray_standoff
     hits = scene.cast_rays(fingers - a * L, fingers)
     height = (fingers - hits.point) @ a
-    if ((hits.slot != NOTHING) & (height > s.interference_clearance)).any():
+    if ((hits.slot != NOTHING) & (height > s.outcome.interference_clearance)).any():
         return True
     palm_pts = np.array([p0 + x * b + w * w_dir for x in np.linspace(-half, half, 5) for w in across])
-    palm_ends = palm_pts - a * (jaw.finger_depth + s.interference_clearance)
+    palm_ends = palm_pts - a * (jaw.finger_depth + s.outcome.interference_clearance)
     palm = scene.cast_rays(palm_pts - a * L, palm_ends)
     return bool((palm.slot != NOTHING).any())
 

@@ -44,11 +44,9 @@ class CodingSettings:
 
 
 @dataclass(frozen=True)
-class SimSettings:
-    """Constants of the world, the camera, heap generation and the outcome model.
+class PhysicsSettings:
+    """The physics engine's constants.
 
-    Physics
-    -------
     time_step : s. 1/240 s is pybullet's default and the step its contact
         solver is tuned for.
     solver_iterations : contact-solver iterations per step (20; pybullet's
@@ -63,9 +61,20 @@ class SimSettings:
     bin_friction : Coulomb coefficient of the bin and table (cardboard-ish 0.5).
     linear_damping, angular_damping : pybullet's defaults (0.04); they bleed
         off the slow rocking that would otherwise delay settling.
+    """
 
-    Bin (floor + 4 walls, all boxes; floor top at z = 0, centred on the origin)
-    ----------------------------------------------------------------------------
+    time_step: float = 1.0 / 240.0
+    solver_iterations: int = 20
+    gravity: float = 9.81
+    bin_friction: float = 0.5
+    linear_damping: float = 0.04
+    angular_damping: float = 0.04
+
+
+@dataclass(frozen=True)
+class BinSettings:
+    """The bin and the table under it.
+
     bin_inner_x, bin_inner_y : inner size, metres (0.40 x 0.30: holds 12
         objects of <= 0.1 m in one or two layers, and fits the camera view).
     bin_wall_height : metres above the floor top (0.12).
@@ -74,9 +83,21 @@ class SimSettings:
         table, so every pixel outside the bin sees a surface at floor depth
         (0.5 m) instead of the far plane. Metres.
     table_thickness : metres (the table's top is the bin floor, z = 0).
+    """
 
-    Camera (straight down, camera x = world +x, y = world -y, z = world -z)
-    -------------------------------------------------------------------------
+    bin_inner_x: float = BIN_INNER_X  # one source with the planner's calibration (sfo_repro.workcell)
+    bin_inner_y: float = BIN_INNER_Y
+    bin_wall_height: float = 0.12
+    bin_wall_thickness: float = 0.01
+    table_x: float = 0.80
+    table_y: float = 0.60
+    table_thickness: float = 0.02
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """The depth camera.
+
     camera_height : metres above the floor (0.50, inside PhoXi S's 384-520 mm).
     image_width, image_height : pixels (160 x 120, the PhoXi S's 4:3).
     fov_y_deg : vertical field of view, degrees. 50 deg shows the whole bin
@@ -85,9 +106,30 @@ class SimSettings:
     near, far : clipping planes, metres, for pybullet's z-buffer.
     depth_noise_std : metres, iid Gaussian depth noise per pixel; 0 = exact
         depth (the paper's simulation renders exact depth).
+    """
 
-    Heap generation (as in sd-maskrcnn)
-    -----------------------------------
+    camera_height: float = 0.50
+    image_width: int = 160
+    image_height: int = 120
+    fov_y_deg: float = 50.0
+    near: float = 0.10
+    far: float = 1.00
+    depth_noise_std: float = 0.0
+
+    def __post_init__(self):
+        if self.depth_noise_std < 0:
+            raise ValueError("noise levels must be >= 0")
+
+    @property
+    def fy(self) -> float:
+        """Vertical focal length, pixels."""
+        return (self.image_height / 2) / math.tan(math.radians(self.fov_y_deg) / 2)
+
+
+@dataclass(frozen=True)
+class HeapSettings:
+    """Dropping and settling a heap.
+
     drop_height : metres, the centre of mass of a dropped object starts this
         high above the floor (0.20).
     drop_margin : metres; drop positions are uniform in the inner bin shrunk
@@ -113,9 +155,28 @@ class SimSettings:
     max_redrops : an object that ends outside the bin is dropped again at a
         new random pose up to this many times, then left out of the heap and
         recorded in ``Heap.left_out``.
+    """
 
-    Execution noise (applied to every executed grasp)
-    --------------------------------------------------
+    drop_height: float = 0.20
+    drop_margin: float = 0.05
+    drop_lift_step: float = 0.05
+    drop_lift_tries: int = 8
+    drop_interval_steps: int = 40
+    settle_linear_speed: float = 0.005
+    settle_angular_speed: float = 0.1
+    settle_check_every: int = 10
+    settle_max_steps: int = 2400
+    resettle_max_steps: int = 1200
+    resettle_contact_distance: float = 0.002
+    max_redrops: int = 3
+
+
+@dataclass(frozen=True)
+class OutcomeSettings:
+    """Executing a grasp: its noise and the outcome model.
+
+    Execution noise
+    ---------------
     exec_position_std : metres, iid per world axis (2 mm: a YuMi's
         repeatability plus camera-to-robot calibration error).
     exec_angle_std : rad, a rotation vector drawn iid per axis with this
@@ -154,9 +215,33 @@ class SimSettings:
         (10 %), the value the planner also uses. A number makes the world
         stricter or laxer than the planner believes (sensitivity study: 5 %
         and 15 %).
+    """
 
-    Physical emulation (environment.md, "Physical emulation")
-    ---------------------------------------------------------
+    # execution noise
+    exec_position_std: float = 0.002
+    exec_angle_std: float = math.radians(2.0)
+    # outcome model
+    ray_standoff: float = 0.30
+    interference_clearance: float = 0.003
+    jaw_target_depth: float = 0.010
+    jaw_probe_half_span: float = 0.15
+    placement_ring_contacts: bool = False
+    object_friction_shift: float = 0.0
+    seal_tolerance: float | None = None
+
+    def __post_init__(self):
+        if self.exec_position_std < 0 or self.exec_angle_std < 0:
+            raise ValueError("noise levels must be >= 0")
+        if self.seal_tolerance is not None and not 0 < self.seal_tolerance < 1:
+            raise ValueError(f"seal_tolerance must be None or in (0, 1), got {self.seal_tolerance!r}")
+        if not -1 < self.object_friction_shift < 1:
+            raise ValueError(f"object_friction_shift must be in (-1, 1), got {self.object_friction_shift!r}")
+
+
+@dataclass(frozen=True)
+class RobotSettings:
+    """The physical emulation's effects: which worlds are robot worlds, their depth noise and contact.
+
     robot_envs : environments whose world emulates the paper's *robot* (the
         effects below apply only to heaps of these environments). The
         simulated environments emulate the paper's *simulation*, whose Markov
@@ -197,54 +282,6 @@ class SimSettings:
         bodies catch up with their path).
     """
 
-    # physics
-    time_step: float = 1.0 / 240.0
-    solver_iterations: int = 20
-    gravity: float = 9.81
-    bin_friction: float = 0.5
-    linear_damping: float = 0.04
-    angular_damping: float = 0.04
-    # bin
-    bin_inner_x: float = BIN_INNER_X  # one source with the planner's calibration (sfo_repro.workcell)
-    bin_inner_y: float = BIN_INNER_Y
-    bin_wall_height: float = 0.12
-    bin_wall_thickness: float = 0.01
-    table_x: float = 0.80
-    table_y: float = 0.60
-    table_thickness: float = 0.02
-    # camera
-    camera_height: float = 0.50
-    image_width: int = 160
-    image_height: int = 120
-    fov_y_deg: float = 50.0
-    near: float = 0.10
-    far: float = 1.00
-    depth_noise_std: float = 0.0
-    # heap generation
-    drop_height: float = 0.20
-    drop_margin: float = 0.05
-    drop_lift_step: float = 0.05
-    drop_lift_tries: int = 8
-    drop_interval_steps: int = 40
-    settle_linear_speed: float = 0.005
-    settle_angular_speed: float = 0.1
-    settle_check_every: int = 10
-    settle_max_steps: int = 2400
-    resettle_max_steps: int = 1200
-    resettle_contact_distance: float = 0.002
-    max_redrops: int = 3
-    # execution noise
-    exec_position_std: float = 0.002
-    exec_angle_std: float = math.radians(2.0)
-    # outcome model
-    ray_standoff: float = 0.30
-    interference_clearance: float = 0.003
-    jaw_target_depth: float = 0.010
-    jaw_probe_half_span: float = 0.15
-    placement_ring_contacts: bool = False
-    object_friction_shift: float = 0.0
-    seal_tolerance: float | None = None
-    # physical emulation
     robot_envs: tuple[str, ...] = ("physical",)
     depth_noise_model: str = "none"
     depth_noise_gamma_shape: float = 1000.0
@@ -257,23 +294,8 @@ class SimSettings:
     contact_max_force: float = 20.0
     contact_body_length: float = 0.04
     contact_dwell: float = 0.1
-    # the SFO coding (a group: --set sim.coding.placement_fraction=0.4)
-    coding: CodingSettings = field(default_factory=CodingSettings)
 
     def __post_init__(self):
-        tan_half = math.tan(math.radians(self.fov_y_deg) / 2)
-        if not 0 < self.near < self.camera_height - self.bin_wall_height:
-            raise ValueError("near plane must lie between the camera and the wall tops")
-        if self.far <= self.camera_height + self.table_thickness:
-            raise ValueError("far plane must lie beyond the floor")
-        if tan_half * (self.camera_height - self.bin_wall_height) <= self.bin_inner_y / 2 + self.bin_wall_thickness:
-            raise ValueError("field of view too narrow to see the whole bin")
-        if self.depth_noise_std < 0 or self.exec_position_std < 0 or self.exec_angle_std < 0:
-            raise ValueError("noise levels must be >= 0")
-        if self.seal_tolerance is not None and not 0 < self.seal_tolerance < 1:
-            raise ValueError(f"seal_tolerance must be None or in (0, 1), got {self.seal_tolerance!r}")
-        if not -1 < self.object_friction_shift < 1:
-            raise ValueError(f"object_friction_shift must be in (-1, 1), got {self.object_friction_shift!r}")
         if self.depth_noise_model not in DEPTH_NOISE_MODELS:
             raise ValueError(f"depth_noise_model must be one of {', '.join(DEPTH_NOISE_MODELS)}, got {self.depth_noise_model!r}")
         if not (self.depth_noise_gamma_shape > 0 and self.depth_noise_gp_sigma >= 0 and self.depth_noise_gp_scaling >= 1
@@ -287,26 +309,72 @@ class SimSettings:
         else:
             object.__setattr__(self, "robot_envs", tuple(self.robot_envs))
 
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Every constant of the simulated world, in groups: ``physics``, ``bin``,
+    ``camera``, ``heap`` (generation and settling), ``outcome`` (execution
+    noise and the outcome model), ``robot`` (the physical emulation's
+    effects) and ``coding`` (the SFO coding). A setting's path is its group
+    and name, as ``--set`` takes it: ``sim.outcome.exec_position_std``. Each
+    group's docstring gives every value with its reason."""
+
+    physics: PhysicsSettings = field(default_factory=PhysicsSettings)
+    bin: BinSettings = field(default_factory=BinSettings)
+    camera: CameraSettings = field(default_factory=CameraSettings)
+    heap: HeapSettings = field(default_factory=HeapSettings)
+    outcome: OutcomeSettings = field(default_factory=OutcomeSettings)
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    coding: CodingSettings = field(default_factory=CodingSettings)
+
+    def __post_init__(self):  # the checks that span groups: the camera must see the bin
+        c, b = self.camera, self.bin
+        tan_half = math.tan(math.radians(c.fov_y_deg) / 2)
+        if not 0 < c.near < c.camera_height - b.bin_wall_height:
+            raise ValueError("near plane must lie between the camera and the wall tops")
+        if c.far <= c.camera_height + b.table_thickness:
+            raise ValueError("far plane must lie beyond the floor")
+        if tan_half * (c.camera_height - b.bin_wall_height) <= b.bin_inner_y / 2 + b.bin_wall_thickness:
+            raise ValueError("field of view too narrow to see the whole bin")
+
     def object_friction(self, friction: float) -> float:
         """An object's friction in the world: its model's value plus
-        :attr:`object_friction_shift`, at least :data:`MIN_OBJECT_FRICTION`."""
-        return max(float(friction) + self.object_friction_shift, MIN_OBJECT_FRICTION)
+        :attr:`OutcomeSettings.object_friction_shift`, at least :data:`MIN_OBJECT_FRICTION`."""
+        return max(float(friction) + self.outcome.object_friction_shift, MIN_OBJECT_FRICTION)
 
     def seal_limit(self, cup_tolerance: float) -> float:
         """The world's seal tolerance for a cup whose own is ``cup_tolerance``."""
-        return float(cup_tolerance) if self.seal_tolerance is None else float(self.seal_tolerance)
+        tol = self.outcome.seal_tolerance
+        return float(cup_tolerance) if tol is None else float(tol)
 
     def robot_world(self, env: str) -> bool:
         """Whether heaps of environment ``env`` get the physical emulation's
-        effects (``env`` in :attr:`robot_envs`)."""
-        return env in self.robot_envs
+        effects (``env`` in :attr:`RobotSettings.robot_envs`)."""
+        return env in self.robot.robot_envs
 
     @property
     def fy(self) -> float:
         """Vertical focal length, pixels."""
-        return (self.image_height / 2) / math.tan(math.radians(self.fov_y_deg) / 2)
+        return self.camera.fy
 
     def digest(self) -> str:
         """Short stable hash of every field (changes whenever a number does)."""
         text = repr(sorted(asdict(self).items()))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def settings_with(base: SimSettings | None = None, **fields) -> SimSettings:
+    """``base`` (default settings when ``None``) with fields replaced, each
+    named alone: every field name belongs to one group, so
+    ``settings_with(exec_position_std=0.0)`` sets ``outcome.exec_position_std``.
+    For tests and scripts; a run's variants use dotted paths (``--set``)."""
+    import dataclasses
+
+    base = SimSettings() if base is None else base
+    groups: dict[str, dict] = {}
+    for name, value in fields.items():
+        owner = [g.name for g in dataclasses.fields(base) if name in {f.name for f in dataclasses.fields(getattr(base, g.name))}]
+        if not owner:
+            raise TypeError(f"SimSettings has no field {name!r}")
+        groups.setdefault(owner[0], {})[name] = value
+    return dataclasses.replace(base, **{g: dataclasses.replace(getattr(base, g), **v) for g, v in groups.items()})

@@ -36,7 +36,7 @@ wall seconds per phase (``settle``, ``render``, ``outcome``). Both flags off
 is the *naive* simulator of ``sfo-repro bench``: a fixed
 ``resettle_max_steps`` after every pick and a fresh render per observation.
 
-Physical emulation. Heaps of the environments in ``settings.robot_envs``
+Physical emulation. Heaps of the environments in ``settings.robot.robot_envs``
 (``physical``) get the robot's two effects (environment.md, "Physical
 emulation"): :meth:`observe` adds the camera's depth noise
 (:func:`~sfo_repro.sim.camera.noisy_depth`) drawn from the caller's
@@ -137,7 +137,7 @@ class Simulator:
         self._slot_model: dict[int, ObjectModel] = {}
         self._slot_hidden: dict[int, HiddenProperties] = {}
         self._bin_uid = -1
-        self._robot = False  # the loaded heap's environment emulates the robot (settings.robot_envs)
+        self._robot = False  # the loaded heap's environment emulates the robot (settings.robot.robot_envs)
         self._obs_cache: tuple[int, Observation] | None = None
         self.reset_world()
 
@@ -163,10 +163,10 @@ class Simulator:
         s, c = self.settings, self._client
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=s.time_step, numSolverIterations=s.solver_iterations,
+            fixedTimeStep=s.physics.time_step, numSolverIterations=s.physics.solver_iterations,
             deterministicOverlappingPairs=1, enableFileCaching=0, physicsClientId=c,
         )
-        p.setGravity(0, 0, -s.gravity, physicsClientId=c)
+        p.setGravity(0, 0, -s.physics.gravity, physicsClientId=c)
         self._slot_uid.clear()
         self._uid_slot.clear()
         self._slot_model.clear()
@@ -178,10 +178,10 @@ class Simulator:
 
     def _build_bin(self) -> int:
         s, c = self.settings, self._client
-        hx, hy = s.bin_inner_x / 2, s.bin_inner_y / 2
-        t, h = s.bin_wall_thickness, s.bin_wall_height
+        hx, hy = s.bin.bin_inner_x / 2, s.bin.bin_inner_y / 2
+        t, h = s.bin.bin_wall_thickness, s.bin.bin_wall_height
         boxes = [  # (half extents, centre)
-            ((s.table_x / 2, s.table_y / 2, s.table_thickness / 2), (0.0, 0.0, -s.table_thickness / 2)),
+            ((s.bin.table_x / 2, s.bin.table_y / 2, s.bin.table_thickness / 2), (0.0, 0.0, -s.bin.table_thickness / 2)),
             ((hx + t, t / 2, h / 2), (0.0, hy + t / 2, h / 2)),
             ((hx + t, t / 2, h / 2), (0.0, -hy - t / 2, h / 2)),
             ((t / 2, hy, h / 2), (hx + t / 2, 0.0, h / 2)),
@@ -197,7 +197,7 @@ class Simulator:
             visualFramePositions=[list(o) for _, o in boxes], physicsClientId=c,
         )
         uid = p.createMultiBody(0, col, vis, physicsClientId=c)
-        p.changeDynamics(uid, -1, lateralFriction=s.bin_friction, physicsClientId=c)
+        p.changeDynamics(uid, -1, lateralFriction=s.physics.bin_friction, physicsClientId=c)
         p.setCollisionFilterGroupMask(uid, -1, 1, -1, physicsClientId=c)
         return uid
 
@@ -227,8 +227,8 @@ class Simulator:
             baseOrientation=[float(x) for x in orientation], physicsClientId=c,
         )
         p.changeDynamics(
-            uid, -1, lateralFriction=s.object_friction(model.friction), linearDamping=s.linear_damping,
-            angularDamping=s.angular_damping, physicsClientId=c,
+            uid, -1, lateralFriction=s.object_friction(model.friction), linearDamping=s.physics.linear_damping,
+            angularDamping=s.physics.angular_damping, physicsClientId=c,
         )
         p.setCollisionFilterGroupMask(uid, -1, 1 << group_bit, -1, physicsClientId=c)
         self._touch()
@@ -259,14 +259,14 @@ class Simulator:
         s, c = self.settings, self._client
         for uid in uids:
             lin, ang = p.getBaseVelocity(uid, physicsClientId=c)
-            if np.linalg.norm(lin) >= s.settle_linear_speed or np.linalg.norm(ang) >= s.settle_angular_speed:
+            if np.linalg.norm(lin) >= s.heap.settle_linear_speed or np.linalg.norm(ang) >= s.heap.settle_angular_speed:
                 return False
         return True
 
     def settle(self, uids: Sequence[int], max_steps: int) -> tuple[bool, int]:
         """Step until ``uids`` are at rest (checked every
         ``settle_check_every`` steps) or ``max_steps``; returns (at rest, steps)."""
-        k = self.settings.settle_check_every
+        k = self.settings.heap.settle_check_every
         steps = 0
         while steps < max_steps:
             n = min(k, max_steps - steps)
@@ -286,7 +286,7 @@ class Simulator:
         wall tops (an object resting on a wall top or outside counts as out)."""
         s = self.settings
         (x, y, z), _ = self.body_pose(uid)
-        return abs(x) < s.bin_inner_x / 2 and abs(y) < s.bin_inner_y / 2 and -0.01 < z < s.bin_wall_height
+        return abs(x) < s.bin.bin_inner_x / 2 and abs(y) < s.bin.bin_inner_y / 2 and -0.01 < z < s.bin.bin_wall_height
 
     def _touch(self) -> None:
         self.version += 1
@@ -344,12 +344,12 @@ class Simulator:
     @property
     def noisy(self) -> bool:
         """:meth:`observe` with a generator returns a fresh noisy image each call."""
-        return self._robot and self.settings.depth_noise_model != "none"
+        return self._robot and self.settings.robot.depth_noise_model != "none"
 
     @property
     def disturbing(self) -> bool:
         """A failed :meth:`execute` moves what the gripper touches."""
-        return self._robot and self.settings.contact_disturbance
+        return self._robot and self.settings.robot.contact_disturbance
 
     def heap_at_rest(self) -> bool:
         """Every object still in the bin is below the settle thresholds."""
@@ -391,11 +391,11 @@ class Simulator:
 
         Rendering is cached per :attr:`version`; the arrays returned are
         fresh copies. When :attr:`noisy` (a robot-world heap and
-        ``settings.depth_noise_model`` not ``"none"``) and ``rng`` is given,
+        ``settings.robot.depth_noise_model`` not ``"none"``) and ``rng`` is given,
         the depth carries the camera's noise drawn from ``rng``; without
         ``rng`` it is exact (figures and scores that look at the true scene).
         The segmentation is always the true one. With
-        ``settings.depth_noise_std > 0`` iid Gaussian noise is added too and
+        ``settings.camera.depth_noise_std > 0`` iid Gaussian noise is added too and
         ``rng`` is required.
         """
         if not self.cache_render or self._obs_cache is None or self._obs_cache[0] != self.version:
@@ -411,10 +411,10 @@ class Simulator:
         depth = obs.depth.copy()
         if self.noisy and rng is not None:
             depth = camera.noisy_depth(depth, self.settings, rng)
-        if self.settings.depth_noise_std > 0:
+        if self.settings.camera.depth_noise_std > 0:
             if rng is None:
                 raise ValueError("depth noise is on (depth_noise_std > 0): observe() needs an rng")
-            depth = (depth + rng.normal(0.0, self.settings.depth_noise_std, depth.shape)).astype(np.float32)
+            depth = (depth + rng.normal(0.0, self.settings.camera.depth_noise_std, depth.shape)).astype(np.float32)
         return Observation(depth=depth, intrinsics=obs.intrinsics, camera_pose=obs.camera_pose.copy(), segmentation=obs.segmentation.copy())
 
     def cast_rays(self, starts: np.ndarray, ends: np.ndarray, slot: int | None = None) -> RayHits:
@@ -444,8 +444,8 @@ class Simulator:
         approach (and closing axis) rotated by a rotation vector drawn
         N(0, exec_angle_std) per axis. Always draws 6 numbers."""
         s = self.settings
-        dp = rng.normal(0.0, s.exec_position_std, 3)
-        rv = rng.normal(0.0, s.exec_angle_std, 3)
+        dp = rng.normal(0.0, s.outcome.exec_position_std, 3)
+        rv = rng.normal(0.0, s.outcome.exec_angle_std, 3)
         pos = np.asarray(grasp.position, dtype=np.float64) + dp
         app = rotate(rv, np.asarray(grasp.approach, dtype=np.float64))
         axis = None if grasp.axis is None else tuple(float(x) for x in rotate(rv, np.asarray(grasp.axis, dtype=np.float64)))
@@ -474,9 +474,9 @@ class Simulator:
             uid = self._slot_uid.pop(slot)
             del self._uid_slot[uid]
             rest = list(self._slot_uid.values())
-            supported = self.settle_to_rest and self.near(uid, rest, self.settings.resettle_contact_distance)
+            supported = self.settle_to_rest and self.near(uid, rest, self.settings.heap.resettle_contact_distance)
             self.despawn(uid)
-            n_max = self.settings.resettle_max_steps
+            n_max = self.settings.heap.resettle_max_steps
             if self.settle_to_rest:
                 # nothing rested on or leaned against the picked body: removing it changes no force
                 _, steps = self.settle(rest, n_max) if supported else (True, 0)
@@ -528,17 +528,17 @@ class Simulator:
         ``resettle_max_steps``; always that many when not ``settle_to_rest``).
         """
         s = self.settings
-        dt = s.time_step
+        dt = s.physics.time_step
         a = _unit(grasp.approach)
         p0 = np.asarray(grasp.position, dtype=np.float64)
         heap_uids = list(self._slot_uid.values())
         if isinstance(gripper, SuctionGripper):
-            hit = self.cast_rays((p0 - a * s.ray_standoff)[None], (p0 + a * s.ray_standoff)[None])
+            hit = self.cast_rays((p0 - a * s.outcome.ray_standoff)[None], (p0 + a * s.outcome.ray_standoff)[None])
             c = hit.point[0] if hit.slot[0] != NOTHING else p0
             u, v = perpendicular_basis(a)
             orn = _matrix_to_quat(np.column_stack([u, -v, -a]))
             r = 0.5 * gripper.cup_diameter
-            half = [r, r, 0.5 * s.contact_body_length]
+            half = [r, r, 0.5 * s.robot.contact_body_length]
             shapes = [(p.GEOM_CYLINDER, half, c)]
             footprint = np.vstack([c, c + ring_offsets(a, gripper)])
             closing = []
@@ -552,7 +552,7 @@ class Simulator:
             opening = gripper.max_opening if grasp.width is None else min(
                 gripper.max_opening, grasp.width + 2 * gripper.pre_open_gap)
             t = gripper.finger_thickness
-            half = [0.5 * t, 0.5 * gripper.finger_width, 0.5 * s.contact_body_length]
+            half = [0.5 * t, 0.5 * gripper.finger_width, 0.5 * s.robot.contact_body_length]
             shapes = [(p.GEOM_BOX, half, p0 + sign * b * (0.5 * opening + 0.5 * t)) for sign in (1.0, -1.0)]
             fw = gripper.finger_width
             footprint = np.array([tip + x * b + y * w for _, _, tip in shapes
@@ -561,10 +561,10 @@ class Simulator:
         else:
             raise ValueError(f"unknown gripper kind {gripper.kind!r}")
         # the jaw's pads have the jaw's friction; the cup, which the model gives none, the bin's
-        friction = gripper.friction if isinstance(gripper, ParallelJaw) else s.bin_friction
+        friction = gripper.friction if isinstance(gripper, ParallelJaw) else s.physics.bin_friction
         # a body's frame is its centre, half a body length behind its tip (tip = the path's end point)
-        back = -a * (0.5 * s.contact_body_length)
-        distance = s.contact_approach_distance
+        back = -a * (0.5 * s.robot.contact_body_length)
+        distance = s.robot.contact_approach_distance
         # the free part of the path moves nothing: start CONTACT_LEAD before the first body it meets
         hits = self.cast_rays(footprint - a * distance, footprint)
         met = hits.slot != NOTHING
@@ -576,7 +576,7 @@ class Simulator:
             bodies = [self._gripper_body(kind, half, tip + back - a * distance, orn, friction)
                       for kind, half, tip in shapes]
             clear = not any(self.near(uid, heap_uids + [self._bin_uid], 0.0) for uid in bodies)
-            if clear or distance >= s.ray_standoff:
+            if clear or distance >= s.outcome.ray_standoff:
                 break
             for uid in bodies:
                 p.removeBody(uid, physicsClientId=self._client)
@@ -585,7 +585,7 @@ class Simulator:
                                    (tip + back - a * distance).tolist(), childFrameOrientation=orn,
                                    physicsClientId=self._client)
                 for uid, (_, _, tip) in zip(bodies, shapes)]
-        step_len = s.contact_speed * dt
+        step_len = s.robot.contact_speed * dt
         steps = 0
         starts = [tip + back - a * distance for _, _, tip in shapes]
         n = int(np.ceil(distance / step_len))
@@ -600,7 +600,7 @@ class Simulator:
                 f = min(1.0, k * step_len / span)
                 steps += self._drive(cids, [e + f * m for e, m in zip(ends, closing)], orn)
             ends = [e + m for e, m in zip(ends, closing)]
-        for _ in range(int(round(s.contact_dwell / dt))):
+        for _ in range(int(round(s.robot.contact_dwell / dt))):
             steps += self._drive(cids, ends, orn)
         for cid in cids:
             p.removeConstraint(cid, physicsClientId=self._client)
@@ -609,10 +609,10 @@ class Simulator:
         self._touch()
         rest = list(self._slot_uid.values())
         if self.settle_to_rest:
-            _, settled = self.settle(rest, s.resettle_max_steps)
+            _, settled = self.settle(rest, s.heap.resettle_max_steps)
         else:
-            self.step(s.resettle_max_steps)
-            settled = s.resettle_max_steps
+            self.step(s.heap.resettle_max_steps)
+            settled = s.heap.resettle_max_steps
         return steps + settled
 
     def _gripper_body(self, kind: int, half, centre, orn, friction: float) -> int:
@@ -629,7 +629,7 @@ class Simulator:
         return uid
 
     def _drive(self, cids: Sequence[int], centres, orn) -> int:
-        c, force = self._client, self.settings.contact_max_force
+        c, force = self._client, self.settings.robot.contact_max_force
         for cid, x in zip(cids, centres):
             p.changeConstraint(cid, jointChildPivot=[float(v) for v in x], jointChildFrameOrientation=list(orn),
                                maxForce=force, physicsClientId=c)
