@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "train_embedding",
     "select_set",
     "calibrate_planner",
+    "train_gqcnn",
 )
 
 

@@ -9,6 +9,7 @@ search), :mod:`~sfo_repro.planner.settings` (every constant),
 :mod:`~sfo_repro.planner.scene` (:func:`prepare`, segment statistics),
 :mod:`~sfo_repro.planner.suction` and :mod:`~sfo_repro.planner.jaw` (the
 qualities), :mod:`~sfo_repro.planner.calibration` (the probability scale),
+:mod:`~sfo_repro.planner.gqcnn` (the grasp-quality network, not the default),
 :mod:`~sfo_repro.planner.core` (:func:`plan`), :mod:`~sfo_repro.studies.calibrate`
 (refitting the scale in the simulator). No module imports
 one later in that list, not even for types.
@@ -30,9 +31,15 @@ def planner_data_digest(settings: PlannerSettings) -> str | None:
     shipped calibration, say), or ``None`` when it reads none. It enters every
     run's description (:meth:`sfo_repro.run.spec.RunConfig.describe`), so new
     data gets a fresh cache folder. The calibrated ranking reads the shipped
-    calibration (:func:`~sfo_repro.planner.calibration.calibration_digest`)."""
+    calibration (:func:`~sfo_repro.planner.calibration.calibration_digest`);
+    the network ranking (not the default) its weights and their record
+    (:func:`~sfo_repro.planner.gqcnn.gqcnn_digest`)."""
     if settings.ranking == "calibrated":
         from sfo_repro.planner.calibration import calibration_digest
 
         return calibration_digest()
+    if settings.ranking == "gqcnn":
+        from sfo_repro.planner.gqcnn import gqcnn_digest
+
+        return gqcnn_digest()
     return None

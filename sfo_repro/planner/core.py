@@ -115,7 +115,7 @@ def _suction_memo(scene: PlannerScene, stats: SegmentStats, gripper: SuctionGrip
     return entry[1], entry[2], entry[3]
 
 
-def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[Grasp]:
+def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng, limit: int) -> list[Grasp]:
     s = scene.settings
     H, W = scene.shape
     pool = np.flatnonzero(allowed)
@@ -150,7 +150,7 @@ def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[G
     valid = np.flatnonzero(q > 0)
     order = valid[np.argsort(-q[valid], kind="stable")]
     out = []
-    for i in _dedup(store.pixel[key], order, s.dedup_radius, s.max_candidates):
+    for i in _dedup(store.pixel[key], order, s.dedup_radius, limit):
         k = key[i]
         px = (int(k // W), int(k % W))
         out.append(Grasp(gripper=gripper.name, position=tuple(float(v) for v in store.position[k]),
@@ -159,7 +159,7 @@ def _plan_suction(scene, stats, allowed, gripper: SuctionGripper, rng) -> list[G
     return out
 
 
-def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng) -> list[Grasp]:
+def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng, limit: int) -> list[Grasp]:
     s = scene.settings
     js = s.jaw
     if not allowed.any():
@@ -199,7 +199,7 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng) -> list[Grasp]:
     if js.robust_samples > 0 and order.size:
         q, order = _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng)
     out = []
-    for i in _dedup(pix, order, s.dedup_radius, s.max_candidates):
+    for i in _dedup(pix, order, s.dedup_radius, limit):
         px = (int(pix[i, 0]), int(pix[i, 1]))
         out.append(Grasp(gripper=gripper.name, position=tuple(float(v) for v in pos[i]),
                          approach=(0.0, 0.0, -1.0), quality=float(q[i]), pixel=px,
@@ -247,7 +247,8 @@ def _gripper_streams(settings: PlannerSettings, rng: np.random.Generator | None,
 
 
 def plan(scene: PlannerScene, grippers: Sequence[Gripper], rng: np.random.Generator | None, *,
-         masks: Mapping[str, np.ndarray] | None = None, segments: np.ndarray | None = None) -> dict[str, list[Grasp]]:
+         masks: Mapping[str, np.ndarray] | None = None, segments: np.ndarray | None = None,
+         limit: int | None = None) -> dict[str, list[Grasp]]:
     """Plan grasps on a prepared scene.
 
     grippers : the robot's grippers; names must be distinct.
@@ -258,9 +259,21 @@ def plan(scene: PlannerScene, grippers: Sequence[Gripper], rng: np.random.Genera
         unmasked; a name that is not one of ``grippers`` is an error.
     segments : (H, W) int segment ids (-1 = none), or None for connected
         components of the object pixels.
+    limit : candidates per gripper at most (default ``max_candidates``); the
+        grasp-quality network's label study asks for its larger pool. The
+        first ``max_candidates`` of a longer list are the default list.
 
     Returns gripper name -> candidates ranked best first (at most
-    ``max_candidates``; an empty list = no grasp).
+    ``limit``; an empty list = no grasp).
+
+    Ranking (``settings.ranking``): ``"calibrated"`` and ``"analytic"`` as
+    :class:`PlannerSettings` says; ``"gqcnn"`` (not the default): the
+    analytic search's best ``pool`` candidates per gripper (the shipped
+    network's :class:`~sfo_repro.planner.gqcnn.GqcnnSettings`) are scored
+    in one batched forward pass of the gripper kind's network
+    (:mod:`sfo_repro.planner.gqcnn`), re-ranked by its success probability
+    (ties keep the analytic order) and cut to ``limit``; ``quality`` is
+    that probability, so grippers compare on it.
     """
     names = [g.name for g in grippers]
     if len(set(names)) != len(names):
@@ -269,6 +282,16 @@ def plan(scene: PlannerScene, grippers: Sequence[Gripper], rng: np.random.Genera
     unknown = set(masks) - set(names)
     if unknown:
         raise ValueError(f"masks for unknown grippers {sorted(unknown)} (grippers: {names})")
+    ranking = scene.settings.ranking
+    if ranking not in ("calibrated", "analytic", "gqcnn"):
+        raise ValueError(f"ranking must be 'calibrated', 'analytic' or 'gqcnn', got {ranking!r}")
+    limit = scene.settings.max_candidates if limit is None else int(limit)
+    search_limit = limit
+    if ranking == "gqcnn":
+        from sfo_repro.planner.gqcnn import load_gqcnn
+
+        model = load_gqcnn()
+        search_limit = max(limit, model.settings.pool)
     stats = _scene_segment_stats(scene, segments)
     streams = _gripper_streams(scene.settings, rng, len(grippers))
     out: dict[str, list[Grasp]] = {}
@@ -280,16 +303,31 @@ def plan(scene: PlannerScene, grippers: Sequence[Gripper], rng: np.random.Genera
                 raise ValueError(f"mask for {g.name!r} must have shape {scene.shape}, got {m.shape}")
             allowed = allowed & ~m
         if g.kind == "suction":
-            out[g.name] = _plan_suction(scene, stats, allowed, g, g_rng)
+            out[g.name] = _plan_suction(scene, stats, allowed, g, g_rng, search_limit)
         elif g.kind == "jaw":
-            out[g.name] = _plan_jaw(scene, stats, allowed, g, g_rng)
+            out[g.name] = _plan_jaw(scene, stats, allowed, g, g_rng, search_limit)
         else:
             raise ValueError(f"unknown gripper kind {g.kind!r}")
-    if scene.settings.ranking == "calibrated":
+    if ranking == "calibrated":
         out = _calibrated(out, {g.name: g.kind for g in grippers})
-    elif scene.settings.ranking != "analytic":
-        raise ValueError(f"ranking must be 'calibrated' or 'analytic', got {scene.settings.ranking!r}")
+    elif ranking == "gqcnn":
+        out = _network_ranked(scene, out, grippers, model, limit)
     return out
+
+
+def _network_ranked(scene, out: dict[str, list[Grasp]], grippers, model, limit: int) -> dict[str, list[Grasp]]:
+    """Each gripper's candidates re-ranked by the network's success
+    probability (stable: ties keep the analytic order), cut to ``limit``."""
+    res = {}
+    for g in grippers:
+        grasps = out[g.name]
+        if not grasps:
+            res[g.name] = grasps
+            continue
+        p = model.score(scene, grasps, g)
+        order = np.argsort(-p, kind="stable")[:limit]
+        res[g.name] = [dataclasses.replace(grasps[i], quality=float(p[i])) for i in order]
+    return res
 
 
 def _calibrated(out: dict[str, list[Grasp]], kinds: dict[str, str]) -> dict[str, list[Grasp]]:

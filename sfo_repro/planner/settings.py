@@ -182,6 +182,10 @@ class PlannerSettings:
         predictions; ``"analytic"``: the analytic score itself (the version
         before; the two scores are not on one scale). The map is monotone
         per kind, so a gripper's own ranking is the same either way.
+        ``"gqcnn"`` (not the default): the shipped grasp-quality network's
+        success probability re-ranks the analytic search's candidates
+        (:mod:`sfo_repro.planner.gqcnn`; environment.md, "Grasp-quality
+        network (not the default)").
     suction, jaw, cem : the sub-modules' settings.
     """
 

@@ -10,4 +10,7 @@ that no evaluation uses, and is an ``sfo-repro`` sub-command:
   (``sfo_repro/objects/physical_set.json``), ``sfo-repro select-set``.
 - :mod:`~sfo_repro.studies.train_embedding`: the cache policy's depth-crop
   embedding (``sfo_repro/weights/``), ``sfo-repro train-embedding``.
+- :mod:`~sfo_repro.studies.gqcnn_labels` and :mod:`~sfo_repro.studies.train_gqcnn`:
+  the grasp-quality network (not the default ranking; ``sfo_repro/weights/gqcnn.*``),
+  ``sfo-repro train-gqcnn``.
 """
