@@ -48,6 +48,8 @@ TINY: dict[str, list[str]] = {
         [f"{SFO} train-embedding --out {{tmp}}/weights --objects 12 --epochs 1 --views 2 --quiet"],
     "sfo-repro calibrate-planner --out /tmp/calibration.json":
         [f"{SFO} calibrate-planner --out {{tmp}}/calibration.json --heaps 1 --draws 1"],
+    "sfo-repro train-gqcnn --out /tmp/gqcnn":
+        [f"{SFO} train-gqcnn --out {{tmp}}/gqcnn --heaps 1 --heldout-heaps 1 --egad-heaps 0 --epochs 1 --quiet"],
     "sfo-repro render --env both --seed 3 --out heap.png": [f"{SFO} render --env both --seed 3 --out heap.png"],
     "sfo-repro objects info --set egad --json": [f"{SFO} objects info --set egad --json"],
     # the full quick reproduction is run once, by tests/test_notebooks.py's quick_run fixture,

@@ -35,14 +35,14 @@ def register(subparsers) -> None:
             f"'plain' heaps (uncoded sfo objects; root seed {GQCNN_SEED}, no evaluation uses it) as the mean "
             f"success of the world's outcome over 25 perturbations with Dex-Net's robust spreads (grasp 5 mm / "
             f"0.001 rad, object 10 mm / 0.01 rad, friction N(0.5, var 0.1)), positive above 0.5; train one "
-            f"small CNN per gripper kind on 32 x 32 depth crops (torch, CPU, one thread, deterministic for "
+            f"small CNN (on the robust fraction, or with --target binary on the label) per gripper kind on 32 x 32 depth crops (torch, CPU, one thread, deterministic for "
             f"--seed); score it against the world's outcomes on held-out plain heaps and EGAD heaps of seed "
             f"{GQCNN_HELDOUT_SEED} (EGAD never enters training); write gqcnn.npz, gqcnn.json and "
             f"gqcnn_report.txt to OUT. Plan with it by '--set planner.ranking=gqcnn' (not the default). "
             f"See environment.md, 'Grasp-quality network (not the default)'."
         ),
     )
-    p.add_argument("--heaps", type=positive_int, default=60, metavar="N",
+    p.add_argument("--heaps", type=positive_int, default=120, metavar="N",
                    help="training heaps, trials 0..N-1 of the training seed (default 60, ~6 s each)")
     p.add_argument("--heldout-heaps", type=nonnegative_int, default=20, metavar="N",
                    help="held-out plain heaps scored (default 20; 0 = none)")
@@ -51,6 +51,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=d.seed,
                    help=f"seed of initialisation, batches and augmentation (default {d.seed})")
     p.add_argument("--epochs", type=positive_int, default=d.epochs, help=f"training epochs (default {d.epochs})")
+    p.add_argument("--target", choices=("robust", "binary"), default=d.target,
+                   help="train on the robust success fraction (default) or on gqcnn's binary label robust > 0.5")
     p.add_argument("--samples", default=None, metavar="DIR",
                    help="keep the labelled grasps here (train.npz, heldout_plain.npz, heldout_egad.npz) and "
                         "reuse those that exist instead of labelling again")
@@ -83,7 +85,9 @@ def report_text(record: dict) -> str:
         lines.append(f"{kind}: {r['n_train']} train / {r['n_validation']} validation, {r['n_parameters']} parameters, "
                      f"{r['train_seconds']:.0f} s; validation AUC (robust label) network "
                      f"{r.get('validation_auc_robust', float('nan')):.3f}, analytic "
-                     f"{r.get('validation_auc_robust_analytic', float('nan')):.3f}")
+                     f"{r.get('validation_auc_robust_analytic', float('nan')):.3f}; against the world's outcomes "
+                     f"network {r.get('validation_auc_world', float('nan')):.3f}, analytic "
+                     f"{r.get('validation_auc_world_analytic', float('nan')):.3f}")
     for name, ev in sorted(record.get("evaluation", {}).items()):
         lines.append("")
         lines.append(f"{name} (against the world's outcomes):")
@@ -126,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     if train_set and next(iter(train_set.values())).meta["heaps"] != args.heaps:
         raise UserInputError(f"{cache / 'train.npz'} holds another number of heaps; remove it or pass that --heaps")
     label_s = time.perf_counter() - t0
-    config = replace(T.GqcnnTrainConfig(), seed=args.seed, epochs=args.epochs)
+    config = replace(T.GqcnnTrainConfig(), seed=args.seed, epochs=args.epochs, target=args.target)
     arrays, record = T.train(train_set, config, progress=progress)
     record["label_seconds"] = label_s
     model = G.model_from_arrays(arrays, record)
@@ -141,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         evaluation[name] = {"meta": meta, "scores": T.score_set(model, data)}
     record["evaluation"] = evaluation
     record["command"] = (f"sfo-repro train-gqcnn --heaps {args.heaps} --heldout-heaps {args.heldout_heaps} "
-                         f"--egad-heaps {args.egad_heaps} --seed {args.seed} --epochs {args.epochs}")
+                         f"--egad-heaps {args.egad_heaps} --seed {args.seed} --epochs {args.epochs} --target {args.target}")
     wpath, rpath = G.save_gqcnn(out, arrays, record)
     text = report_text(record)
     (out / "gqcnn_report.txt").write_text(text)

@@ -4,8 +4,10 @@ robust labels of :mod:`sfo_repro.studies.gqcnn_labels`, and scoring it.
 Training (:func:`train_kind`)
 -----------------------------
 One network per gripper kind (suction; parallel jaw with the opening as an
-input), binary cross-entropy on the robust label (positive when the robust
-success exceeds 0.5, gqcnn's ``classification`` training mode), Adam
+input), binary cross-entropy against the robust success fraction (a soft
+label; ``target = "binary"`` trains on "robust success > 0.5" as gqcnn's
+``classification`` mode does, see :class:`GqcnnTrainConfig` for why that is
+not the default), Adam
 (learning rate 1e-3, weight decay 1e-4), batches of 64 (gqcnn's
 ``train_batch_size``), ``epochs`` passes. CPU, one thread,
 ``torch.use_deterministic_algorithms(True)``, initialisation and batches from
@@ -58,6 +60,14 @@ class GqcnnTrainConfig:
         correlated noise (suction only).
     validation_fraction : the last heaps (by trial) of the training set kept
         out of training to report the robust-label AUC.
+    target : ``"robust"`` (default): binary cross-entropy against the robust
+        success fraction itself (a soft label); ``"binary"``: against the
+        thresholded label (robust > 0.5), gqcnn's classification mode. Why
+        not gqcnn's: under Dex-Net's spreads no jaw candidate of the 60
+        training heaps reaches 0.5 (largest 0.44, median 0.04), so the binary
+        jaw labels are all negative and the jaw network learns a constant,
+        although the robust fraction predicts the world's outcome well (AUC
+        0.82 for the jaw, 0.89 for suction, on the training heaps).
     """
 
     seed: int = 0
@@ -70,6 +80,7 @@ class GqcnnTrainConfig:
     gp_sigma: float = 0.005
     gp_factor: int = 4
     validation_fraction: float = 0.15
+    target: str = "robust"
 
 
 def build_network(settings: GqcnnSettings, n_scalars: int):
@@ -195,7 +206,9 @@ def train_kind(samples, kind: str, config: GqcnnTrainConfig = GqcnnTrainConfig()
     tr, va = _split(samples, config.validation_fraction)
     if len(tr) == 0:
         raise ValueError(f"no {kind} training samples")
-    y = samples.label.astype(np.float32)
+    if config.target not in ("robust", "binary"):
+        raise ValueError(f"target must be 'robust' or 'binary', got {config.target!r}")
+    y = (samples.robust if config.target == "robust" else samples.label).astype(np.float32)
     mean = samples.scalars[tr].mean(axis=0)
     std = samples.scalars[tr].std(axis=0)
     std = np.where(std > 1e-9, std, 1.0)
@@ -224,7 +237,8 @@ def train_kind(samples, kind: str, config: GqcnnTrainConfig = GqcnnTrainConfig()
     arrays = {f"{kind}.{k}": v.detach().numpy().copy() for k, v in net.state_dict().items()}
     arrays[f"{kind}.scalar_mean"] = mean.astype(np.float32)
     arrays[f"{kind}.scalar_std"] = std.astype(np.float32)
-    record = {"n_train": int(len(tr)), "n_validation": int(len(va)), "train_positive_rate": float(y[tr].mean()),
+    record = {"n_train": int(len(tr)), "n_validation": int(len(va)),
+              "train_positive_rate": float(samples.label[tr].mean()), "train_mean_target": float(y[tr].mean()),
               "loss_per_epoch": losses, "train_seconds": seconds,
               "n_parameters": int(sum(v.size for k, v in arrays.items() if "scalar_" not in k))}
     if len(va):
@@ -233,6 +247,10 @@ def train_kind(samples, kind: str, config: GqcnnTrainConfig = GqcnnTrainConfig()
         lab = samples.label[va]
         record["validation_auc_robust"] = weighted_auc(p, lab, ~lab)
         record["validation_auc_robust_analytic"] = weighted_auc(samples.analytic[va], lab, ~lab)
+        w = samples.world_successes[va]
+        draws = int(samples.meta["world_draws"])
+        record["validation_auc_world"] = weighted_auc(p, w, draws - w)
+        record["validation_auc_world_analytic"] = weighted_auc(samples.analytic[va], w, draws - w)
     return arrays, record
 
 
