@@ -27,7 +27,7 @@ def _samples(kind: str, n: int, settings, seed: int = 0):
     return GraspSamples(
         crops=g.normal(0, 1, (n, 1, S, S)).astype(np.float32), scalars=g.uniform(0.3, 0.5, (n, k)),
         robust=g.uniform(0, 1, n), world_successes=g.integers(0, 5, n), analytic=g.uniform(0, 1, n),
-        heap=np.arange(n) // 4, gripper=np.array([kind] * n),
+        heap=np.arange(n) // 4, state=np.zeros(n, np.int64), gripper=np.array([kind] * n),
         meta={"spreads": {"threshold": 0.5}, "world_draws": 4, "env": "plain", "heaps": n // 4, "seed": 1,
               "object_set": "sfo"})
 

@@ -94,6 +94,10 @@ def report_text(record: dict) -> str:
         for kind, e in sorted(ev["scores"].items()):
             lines.append(f"  {kind}: n {e['n']}, world success {e['world_success_rate']:.3f}, AUC network "
                          f"{e['auc_network']:.3f}, analytic {e['auc_analytic']:.3f}")
+            if e.get("top_choice"):
+                t = e["top_choice"]
+                lines.append(f"    world success of each list's top candidate ({t['lists']} lists): network "
+                             f"{t['network']:.3f}, analytic {t['analytic']:.3f}, best in hindsight {t['hindsight']:.3f}")
             for g, pg in sorted(e["per_gripper"].items()):
                 lines.append(f"    {g}: n {pg['n']}, AUC network {pg['auc_network']:.3f}, analytic {pg['auc_analytic']:.3f}")
             lines.append("    calibration (predicted tenth: n, mean prediction, world success):")

@@ -8,8 +8,9 @@ evaluation uses (evaluations use 0, 1, 3, 5, 7, 21; the calibration
 7 340 033, the physical set's selection 1515). Markov with the analytic
 ranking visits the heap states, as in the calibration
 (:mod:`sfo_repro.studies.calibrate`). At each new heap state the planner's
-analytic search is asked for its ``pool`` (30, :class:`GqcnnSettings`) best
-candidates per gripper -- the grasps the network will rank at planning time --
+analytic search is asked, with the segments the agent planned with, for its
+``pool`` (30, :class:`GqcnnSettings`) best candidates per gripper -- the
+grasps the network will rank at planning time --
 and each is labelled without changing the world.
 :func:`check_training_source` refuses any other environment or an evaluation
 seed, and :class:`GraspSamples` records the object set and seed it came from.
@@ -121,7 +122,8 @@ class GraspSamples:
         when not computed).  world_successes : (n,) int successes in
         ``world_draws`` executions with the world's noise.
     analytic : (n,) float64 the planner's analytic quality.
-    heap : (n,) int trial index.  gripper : (n,) str gripper names.
+    heap : (n,) int trial index.  state : (n,) int heap state within the
+        trial (0 = as generated).  gripper : (n,) str gripper names.
     meta : env, object set, seed, draws, spreads.
     """
 
@@ -131,6 +133,7 @@ class GraspSamples:
     world_successes: np.ndarray
     analytic: np.ndarray
     heap: np.ndarray
+    state: np.ndarray
     gripper: np.ndarray
     meta: dict = field(default_factory=dict)
 
@@ -219,20 +222,23 @@ def collect(n_heaps: int, *, seed: int, env_name: str = GQCNN_ENV, spreads: Robu
             seen = {"scene": None, "n_state": 0}
 
             def label(episode, agent, grasp, trial=trial, seen=seen):
-                scene = episode.view.scene
+                view = episode.view
+                scene = view.scene
                 if scene is seen["scene"]:
                     return
                 seen["scene"] = scene
                 state = seen["n_state"]
                 seen["n_state"] += 1
-                pool = plan(scene, env.grippers, None, limit=settings.pool)
+                # the segments Markov's agent planned with (the centroid terms read them), so
+                # the pool is the one ranking="gqcnn" re-ranks in the same state
+                pool = plan(scene, env.grippers, None, segments=view.segments, limit=settings.pool)
                 for gi, g in enumerate(env.grippers):
                     cands = pool[g.name]
                     if not cands:
                         continue
                     crops, scalars = grasp_inputs(scene, cands, g, settings)
                     r = rows.setdefault(g.kind, {k: [] for k in ("crops", "scalars", "robust", "world", "analytic",
-                                                                 "heap", "gripper")})
+                                                                 "heap", "state", "gripper")})
                     world_rng = trial_rng(seed, trial, f"gqcnn/world/{state}/{gi}")
                     robust_rng = trial_rng(seed, trial, f"gqcnn/robust/{state}/{gi}")
                     for c in cands:
@@ -249,6 +255,7 @@ def collect(n_heaps: int, *, seed: int, env_name: str = GQCNN_ENV, spreads: Robu
                         r["world"].append(w)
                         r["analytic"].append(c.quality)
                         r["heap"].append(trial)
+                        r["state"].append(state)
                         r["gripper"].append(g.name)
                     r["crops"].append(crops)
                     r["scalars"].append(scalars)
@@ -268,7 +275,7 @@ def collect(n_heaps: int, *, seed: int, env_name: str = GQCNN_ENV, spreads: Robu
             scalars=np.concatenate(r["scalars"]) if r["scalars"] else np.zeros((0, len(SCALARS[kind]))),
             robust=np.asarray(r["robust"], np.float64), world_successes=np.asarray(r["world"], np.int64),
             analytic=np.asarray(r["analytic"], np.float64), heap=np.asarray(r["heap"], np.int64),
-            gripper=np.asarray(r["gripper"], dtype=str), meta=meta)
+            state=np.asarray(r["state"], np.int64), gripper=np.asarray(r["gripper"], dtype=str), meta=meta)
     return out
 
 
@@ -278,7 +285,7 @@ def save_samples(path, samples: dict[str, GraspSamples]) -> None:
 
     arrays = {}
     for kind, s in samples.items():
-        for name in ("crops", "scalars", "robust", "world_successes", "analytic", "heap", "gripper"):
+        for name in ("crops", "scalars", "robust", "world_successes", "analytic", "heap", "state", "gripper"):
             arrays[f"{kind}.{name}"] = getattr(s, name)
     meta = next(iter(samples.values())).meta if samples else {}
     arrays["meta"] = np.array(json.dumps(meta))
@@ -293,5 +300,7 @@ def load_samples(path) -> dict[str, GraspSamples]:
         kinds = sorted({k.split(".")[0] for k in z.files if "." in k})
         return {kind: GraspSamples(crops=z[f"{kind}.crops"], scalars=z[f"{kind}.scalars"], robust=z[f"{kind}.robust"],
                                    world_successes=z[f"{kind}.world_successes"], analytic=z[f"{kind}.analytic"],
-                                   heap=z[f"{kind}.heap"], gripper=z[f"{kind}.gripper"], meta=meta)
+                                   heap=z[f"{kind}.heap"],
+                                   state=z[f"{kind}.state"] if f"{kind}.state" in z.files else np.full(len(z[f"{kind}.heap"]), -1),
+                                   gripper=z[f"{kind}.gripper"], meta=meta)
                 for kind in kinds}

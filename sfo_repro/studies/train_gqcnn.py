@@ -254,6 +254,26 @@ def train_kind(samples, kind: str, config: GqcnnTrainConfig = GqcnnTrainConfig()
     return arrays, record
 
 
+def top_choice(s, p: np.ndarray, draws: int) -> dict | None:
+    """The world's success rate of the candidate each ranking would execute:
+    per (heap, state, gripper) list, the network's most probable candidate
+    against the analytic best (the list's first) and the best in hindsight;
+    ``None`` when the samples carry no state."""
+    if (s.state < 0).any():
+        return None
+    net, ana, best, n = 0.0, 0.0, 0.0, 0
+    key = np.stack([s.heap, s.state, np.unique(s.gripper, return_inverse=True)[1]], axis=1)
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    rate = s.world_successes / draws
+    for gidx in range(group.max() + 1 if len(group) else 0):
+        rows = np.flatnonzero(group == gidx)
+        net += rate[rows[np.argmax(p[rows])]]
+        ana += rate[rows[np.argmax(s.analytic[rows])]]
+        best += rate[rows].max()
+        n += 1
+    return {"lists": n, "network": net / max(n, 1), "analytic": ana / max(n, 1), "hindsight": best / max(n, 1)}
+
+
 def score_set(model, samples: dict, meta_draws: int | None = None) -> dict:
     """Per kind: held-out AUC of the network and of the analytic quality
     against the world's outcomes, counts, and the calibration table."""
@@ -269,7 +289,8 @@ def score_set(model, samples: dict, meta_draws: int | None = None) -> dict:
             m = s.gripper == name
             per_gripper[name] = {"n": int(m.sum()), "auc_network": weighted_auc(p[m], pos[m], neg[m]),
                                  "auc_analytic": weighted_auc(s.analytic[m], pos[m], neg[m])}
-        out[kind] = {"n": int(len(s)), "world_success_rate": float(pos.sum() / (draws * len(s))),
+        top = top_choice(s, p, draws)
+        out[kind] = {"n": int(len(s)), "world_success_rate": float(pos.sum() / (draws * len(s))), "top_choice": top,
                      "auc_network": weighted_auc(p, pos, neg), "auc_analytic": weighted_auc(s.analytic, pos, neg),
                      "per_gripper": per_gripper, "calibration": calibration_table(p, s.world_successes, draws)}
     return out
