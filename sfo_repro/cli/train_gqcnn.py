@@ -42,8 +42,8 @@ def register(subparsers) -> None:
             f"See environment.md, 'Grasp-quality network (not the default)'."
         ),
     )
-    p.add_argument("--heaps", type=positive_int, default=120, metavar="N",
-                   help="training heaps, trials 0..N-1 of the training seed (default 60, ~6 s each)")
+    p.add_argument("--heaps", type=positive_int, default=100, metavar="N",
+                   help="training heaps, trials 0..N-1 of the training seed (default 100, the shipped weights; ~5.5 s each)")
     p.add_argument("--heldout-heaps", type=nonnegative_int, default=20, metavar="N",
                    help="held-out plain heaps scored (default 20; 0 = none)")
     p.add_argument("--egad-heaps", type=nonnegative_int, default=20, metavar="N",

@@ -63,8 +63,9 @@ class GqcnnTrainConfig:
     target : ``"robust"`` (default): binary cross-entropy against the robust
         success fraction itself (a soft label); ``"binary"``: against the
         thresholded label (robust > 0.5), gqcnn's classification mode. Why
-        not gqcnn's: under Dex-Net's spreads no jaw candidate of the 60
-        training heaps reaches 0.5 (largest 0.44, median 0.04), so the binary
+        not gqcnn's: under Dex-Net's spreads almost no jaw candidate reaches
+        0.5 (none of a first 60-heap set, largest 0.44, median 0.04; 2 of
+        3256 in the shipped 100-heap set), so the binary
         jaw labels are all negative and the jaw network learns a constant,
         although the robust fraction predicts the world's outcome well (AUC
         0.82 for the jaw, 0.89 for suction, on the training heaps).
