@@ -229,12 +229,19 @@ def test_bilinear_equals_the_reference(heap):
 # --- the planner's suction loop ----------------------------------------------------------------
 
 
+def _old_loop(scene, stats, allowed, gripper, rng, limit):
+    """The reference loop, kept verbatim, lists ``max_candidates``: the limit
+    ``plan`` passes under the default ranking."""
+    assert limit == scene.settings.max_candidates
+    return ref._plan_suction(scene, stats, allowed, gripper, rng)
+
+
 def _plan_both_ways(monkeypatch, obs, grippers, calls):
     """``plan`` on one scene with the new suction loop and, on another, with the old
     one (tests/reference_suction.py), for the same ``calls`` (seed, masks,
     segments) in turn; returns both results and generator states."""
     out = []
-    for loop in (core._plan_suction, ref._plan_suction):
+    for loop in (core._plan_suction, _old_loop):
         with monkeypatch.context() as m:
             m.setattr(core, "_plan_suction", loop)
             scene = prepare(obs)

@@ -47,6 +47,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from sfo_repro.planner.gqcnn import GQCNN_FORMAT, SCALARS, GqcnnSettings, model_from_arrays
+from sfo_repro.sim.settings import RobotSettings
 
 
 @dataclass(frozen=True)
@@ -76,10 +77,11 @@ class GqcnnTrainConfig:
     batch_size: int = 64
     learning_rate: float = 1e-3
     weight_decay: float = 1e-4
-    gamma_shape: float = 1000.0
-    gp_rate: float = 0.5
-    gp_sigma: float = 0.005
-    gp_factor: int = 4
+    # gqcnn's image noise: the same published constants as the world's depth-noise model (one source)
+    gamma_shape: float = RobotSettings.depth_noise_gamma_shape
+    gp_rate: float = RobotSettings.depth_noise_gp_rate
+    gp_sigma: float = RobotSettings.depth_noise_gp_sigma
+    gp_factor: int = int(RobotSettings.depth_noise_gp_scaling)
     validation_fraction: float = 0.15
     target: str = "robust"
 
