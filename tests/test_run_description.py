@@ -66,7 +66,8 @@ def test_same_description_same_digest():
 
 
 #: Fields whose values are names from a fixed list: another valid name.
-CHOICES = {"sim.robot.depth_noise_model": "gqcnn_gp", "sim.robot.robot_envs": ("physical", "both")}
+CHOICES = {"sim.robot.depth_noise_model": "gqcnn_gp", "sim.robot.robot_envs": ("physical", "both"),
+           "sim.outcome.geometry": "mesh"}
 
 
 @pytest.mark.parametrize("path,value", LEAVES, ids=[p for p, _ in LEAVES])

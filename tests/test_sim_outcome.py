@@ -511,3 +511,94 @@ def test_object_friction_shift_reaches_pybullet_and_the_friction_cone():
     assert results[-0.1].failure_mode == "insufficient_friction"
     assert settings_with(object_friction_shift=-0.6).object_friction(0.5) == MIN_OBJECT_FRICTION
     assert SimSettings().object_friction(0.37) == 0.37
+
+
+# ------------------------------------------------------------ the true geometry (outcome.geometry)
+
+
+def _parts_wider_than_mesh(i=0):
+    """A 3 x 3 x 4 cm box mesh whose single convex part is 7 cm long in x: the
+    shape on which the parts and the mesh disagree."""
+    outer = trimesh.creation.box((0.07, 0.03, 0.04))
+    inner = trimesh.creation.box((0.03, 0.03, 0.04))
+    m = make_object(i, f"wide{i}", "test:wide-part", [(outer.vertices, outer.faces)], 0.1, 0.5)
+    import dataclasses
+
+    return dataclasses.replace(m, vertices=np.asarray(inner.vertices, float), faces=np.asarray(inner.faces, np.int64))
+
+
+@pytest.fixture(scope="module")
+def mesh_sim():
+    with Simulator(settings_with(exec_position_std=0.0, exec_angle_std=0.0, geometry="mesh")) as s:
+        yield s
+
+
+def test_a_jaw_closing_where_parts_and_mesh_differ_gets_the_mesh_verdict(sim, mesh_sim):
+    model, ext = _parts_wider_than_mesh(), (0.07, 0.03, 0.04)
+    load(sim, [(model, on_floor(ext), None)])
+    load(mesh_sim, [(model, on_floor(ext), None)])
+    # across x the part is 7 cm (wider than the 5 cm opening), the mesh 3 cm
+    assert sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).failure_mode == "width_exceeded"
+    out = mesh_sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG)
+    assert out.success and out.object_id == 0 and mesh_sim.remaining == ()
+
+
+def test_suction_where_only_the_part_is_misses_on_the_mesh(sim, mesh_sim):
+    model, ext = _parts_wider_than_mesh(), (0.07, 0.03, 0.04)
+    for s in (sim, mesh_sim):
+        load(s, [(model, on_floor(ext), None)])
+    # 2.5 cm off centre: on the part's top face, beside the mesh
+    parts_out = sim.execute(suction(0.025, 0.0, 0.04), CUP, RNG)
+    mesh_out = mesh_sim.execute(suction(0.025, 0.0, 0.04), CUP, RNG)
+    assert parts_out.failure_mode != "missed_object" and parts_out.object_id == 0
+    assert mesh_out.failure_mode == "missed_object"
+
+
+def test_the_mesh_world_follows_picks_and_poses(mesh_sim):
+    ext = (0.03, 0.03, 0.04)
+    load(mesh_sim, [(box(0, ext), on_floor(ext), None), (box(1, ext), on_floor(ext, x=0.08), None)])
+    assert mesh_sim.execute(jaw(0.0, 0.0, 0.02), JAW, RNG).success
+    # the picked body's mesh is gone from the rays; its neighbour's is where its body is
+    hits = mesh_sim.cast_rays(np.array([[0.0, 0.0, 0.3], [0.08, 0.0, 0.3]]), np.array([[0.0, 0.0, -0.01], [0.08, 0.0, -0.01]]))
+    assert hits.slot[0] != 0 and hits.slot[1] == 1
+    assert abs(hits.point[1, 2] - (ext[2] + MARGIN)) < 1e-4
+    # a reload rebuilds the heap the rays see
+    load(mesh_sim, [(box(0, ext), on_floor(ext, x=-0.05), None)])
+    hits = mesh_sim.cast_rays(np.array([[-0.05, 0.0, 0.3]]), np.array([[-0.05, 0.0, -0.01]]))
+    assert hits.slot[0] == 0
+
+
+def test_the_camera_renders_the_mesh_in_the_mesh_world(sim, mesh_sim):
+    model, ext = _parts_wider_than_mesh(), (0.07, 0.03, 0.04)
+    depths = {}
+    for name, s in (("parts", sim), ("mesh", mesh_sim)):
+        load(s, [(model, on_floor(ext), None)])
+        obs = s.observe()
+        depths[name] = obs
+    # the pixel seeing world (0.027, 0): the part's top under parts, the floor under mesh
+    seg_parts, seg_mesh = depths["parts"].segmentation, depths["mesh"].segmentation
+    assert (seg_parts == 0).sum() > 1.8 * (seg_mesh == 0).sum() > 0
+
+
+def test_geometry_parts_keeps_every_digest():
+    """The field came after SIM_VERSION 5: at "parts" it is left out of every description."""
+    default = SimSettings()
+    assert "geometry" not in default.to_dict()["outcome"]
+    mesh = settings_with(geometry="mesh")
+    assert mesh.to_dict()["outcome"]["geometry"] == "mesh" and mesh.digest() != default.digest()
+    with pytest.raises(ValueError, match="geometry"):
+        settings_with(geometry="hull")
+
+
+def test_geometry_check_counts_are_consistent_and_repeat():
+    from sfo_repro.studies.geometry_check import verdict_changes
+
+    a = verdict_changes("egad", 1, top=1, draws=1, progress=False)
+    b = verdict_changes("egad", 1, top=1, draws=1, progress=False)
+    assert a == b and sum(a.n.values()) > 0
+    flips = sum(k for (x, y), k in a.modes.items() if (x == "success") != (y == "success"))
+    assert flips == sum(a.changed.values()) <= sum(a.n.values())
+    for kind in a.n:
+        assert a.success_parts[kind] - a.success_mesh[kind] == (
+            sum(k for (x, y), k in a.modes.items() if x == "success" and y != "success")
+            - sum(k for (x, y), k in a.modes.items() if y == "success" and x != "success"))

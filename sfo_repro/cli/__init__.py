@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "select_set",
     "calibrate_planner",
     "train_gqcnn",
+    "geometry_check",
 )
 
 

@@ -17,9 +17,9 @@ class ObjectModel:
         ``"trimesh:capsule"``, ``"egad-style:level07"``.
     parts : convex pieces, each ``(vertices (n, 3) float64 metres, faces (m, 3)
         int64)`` in the object frame (origin at the centre of mass). The
-        simulator builds its collision and visual shapes from exactly these,
-        so what the camera sees, what collides and what the outcome model
-        ray-casts are the same geometry.
+        simulator collides exactly these; the camera and the outcome's rays
+        see them too, or the mesh below under ``sim.outcome.geometry ==
+        "mesh"``.
     vertices, faces : the union of ``parts`` as one mesh (faces index into
         ``vertices``), used for face-level failure coding and for EGAD's
         measures.

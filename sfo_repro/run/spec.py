@@ -97,8 +97,11 @@ class RunConfig:
         return get_env(self.env)
 
     def to_dict(self) -> dict:
-        """The configuration's own fields, nested settings as dicts (JSON-safe)."""
-        return _plain(asdict(self))
+        """The configuration's own fields, nested settings as dicts (JSON-safe;
+        the world's as :meth:`SimSettings.to_dict` gives them)."""
+        d = asdict(self)
+        d["sim"] = self.sim.to_dict()
+        return _plain(d)
 
     def describe(self, object_set_hash: str | None = None) -> dict:
         """Everything that decides a trial, by value: :meth:`to_dict`, the

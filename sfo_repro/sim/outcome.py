@@ -1,7 +1,8 @@
 """Ground truth of one executed grasp.
 
-Everything is read from the true geometry at the current poses (rays cast on
-the collision shapes, which *are* the objects' parts) and from the hidden
+Everything is read from the geometry at the current poses (rays cast by
+``Scene.cast_rays``: on the convex collision parts, or on the objects' own
+meshes under ``SimSettings.outcome.geometry == "mesh"``) and from the hidden
 properties the planner never sees. The grasp given here is the *executed*
 one (execution noise already applied by the simulator).
 

@@ -171,6 +171,14 @@ class HeapSettings:
     max_redrops: int = 3
 
 
+#: :attr:`OutcomeSettings.geometry` values.
+GEOMETRIES = ("parts", "mesh")
+
+#: (group, field) -> the value at which a field added after SIM_VERSION 5 leaves the world exactly as
+#: it was; :meth:`SimSettings.to_dict` (so every digest) omits the field while it holds that value.
+NEUTRAL_DEFAULTS = {("outcome", "geometry"): "parts"}
+
+
 @dataclass(frozen=True)
 class OutcomeSettings:
     """Executing a grasp: its noise and the outcome model.
@@ -215,6 +223,18 @@ class OutcomeSettings:
         (10 %), the value the planner also uses. A number makes the world
         stricter or laxer than the planner believes (sensitivity study: 5 %
         and 15 %).
+    geometry : what an object *is* to the outcome model and the camera.
+        ``"parts"`` (SIM_VERSION 5's default): the convex parts pybullet
+        collides. Rays cast on them hit Bullet's 1 mm collision margin
+        outside the faces (the camera renders the faces), and on ``egad``
+        the parts' hulls add a median 6 % of volume outside the mesh (up to
+        81 %). ``"mesh"``: the object's own mesh (:attr:`ObjectModel.vertices`,
+        ``faces``) at its body's pose, in a second pybullet client that only
+        casts rays (:class:`~sfo_repro.sim.world.MeshRays`); the camera
+        renders the mesh too, and the parts stay for the dynamics only
+        (Dex-Net labels grasps on the true mesh). Not the default: it
+        changes every simulated number (environment.md, "The outcome's
+        geometry"; ``sfo-repro geometry-check`` measures the change).
     """
 
     # execution noise
@@ -228,8 +248,11 @@ class OutcomeSettings:
     placement_ring_contacts: bool = False
     object_friction_shift: float = 0.0
     seal_tolerance: float | None = None
+    geometry: str = "parts"
 
     def __post_init__(self):
+        if self.geometry not in GEOMETRIES:
+            raise ValueError(f"geometry must be one of {GEOMETRIES}, got {self.geometry!r}")
         if self.exec_position_std < 0 or self.exec_angle_std < 0:
             raise ValueError("noise levels must be >= 0")
         if self.seal_tolerance is not None and not 0 < self.seal_tolerance < 1:
@@ -357,9 +380,21 @@ class SimSettings:
         """Vertical focal length, pixels."""
         return self.camera.fy
 
+    def to_dict(self) -> dict:
+        """Every field by group (``asdict``), less the fields of
+        :data:`NEUTRAL_DEFAULTS` while they hold their neutral value: a field
+        added later whose default leaves the world as it was keeps every
+        description, digest and cache key of the runs made before it."""
+        d = asdict(self)
+        for (group, name), value in NEUTRAL_DEFAULTS.items():
+            if d[group].get(name, value) == value:
+                d[group].pop(name, None)
+        return d
+
     def digest(self) -> str:
-        """Short stable hash of every field (changes whenever a number does)."""
-        text = repr(sorted(asdict(self).items()))
+        """Short stable hash of every field (changes whenever a number does;
+        see :meth:`to_dict` for the neutral defaults left out)."""
+        text = repr(sorted(self.to_dict().items()))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -125,7 +125,12 @@ class Simulator:
         self._load_render: tuple[object, int, Observation] | None = None
         self._client = connect_direct()
         self._tmp = tempfile.mkdtemp(prefix="sfo_sim_")
+        # the outcome's own world (``settings.outcome.geometry == "mesh"``): each object's mesh as a static
+        # triangle mesh at its body's pose, for rays only
+        self._mesh_truth = settings.outcome.geometry == "mesh"
         self._finalizer = weakref.finalize(self, _cleanup, self._client, self._tmp)
+        self._mesh_files: "weakref.WeakKeyDictionary[ObjectModel, str]" = weakref.WeakKeyDictionary()
+        self._mesh_rays: MeshRays | None = None
         # per model (by identity; entries go with the model): its OBJ file (named by a content hash)
         self._obj_files: "weakref.WeakKeyDictionary[ObjectModel, str]" = weakref.WeakKeyDictionary()
         # face locators of the models used last (bounded: an object set has thousands of models)
@@ -143,7 +148,9 @@ class Simulator:
 
     # ------------------------------------------------------------------ life
     def close(self) -> None:
-        """Disconnect the client and delete the temporary files."""
+        """Disconnect the client(s) and delete the temporary files."""
+        if self._mesh_rays is not None:
+            self._mesh_rays.close()
         self._finalizer()
 
     def __enter__(self) -> "Simulator":
@@ -176,8 +183,9 @@ class Simulator:
         self._bin_uid = self._build_bin()
         self._touch()
 
-    def _build_bin(self) -> int:
-        s, c = self.settings, self._client
+    def _build_bin(self, client: int | None = None) -> int:
+        s = self.settings
+        c = self._client if client is None else client
         hx, hy = s.bin.bin_inner_x / 2, s.bin.bin_inner_y / 2
         t, h = s.bin.bin_wall_thickness, s.bin.bin_wall_height
         boxes = [  # (half extents, centre)
@@ -212,6 +220,20 @@ class Simulator:
             self._obj_files[model] = path
         return path
 
+    def _mesh_file(self, model: ObjectModel) -> str:
+        """An OBJ file of ``model``'s own mesh (``vertices``, ``faces``)."""
+        path = self._mesh_files.get(model)
+        if path is None:
+            v = np.asarray(model.vertices, dtype=np.float64)
+            text = "\n".join([*(f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in v),
+                              *(f"f {i + 1} {j + 1} {k + 1}" for i, j, k in np.asarray(model.faces, dtype=np.int64))]) + "\n"
+            path = f"{self._tmp}/mesh-{hashlib.sha1(text.encode()).hexdigest()}.obj"
+            if not os.path.exists(path):
+                with open(path, "w") as fh:
+                    fh.write(text)
+            self._mesh_files[model] = path
+        return path
+
     def spawn(self, model: ObjectModel, position, orientation, group_bit: int) -> int:
         """Create ``model``'s body at rest at a pose; returns its body uid.
 
@@ -221,7 +243,9 @@ class Simulator:
         s, c = self.settings, self._client
         path = self._obj_file(model)
         col = p.createCollisionShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
-        vis = p.createVisualShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
+        # what the camera sees is what the outcome judges: the parts, or the object's own mesh
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=self._mesh_file(model) if self._mesh_truth else path,
+                                  physicsClientId=c)
         uid = p.createMultiBody(
             model.mass, col, vis, basePosition=[float(x) for x in position],
             baseOrientation=[float(x) for x in orientation], physicsClientId=c,
@@ -422,21 +446,13 @@ class Simulator:
         ``slot`` restricts the rays to that object."""
         starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
         ends = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
+        if self._mesh_truth:
+            if self._mesh_rays is None:
+                self._mesh_rays = MeshRays(self)
+            return self._mesh_rays.cast(starts, ends, slot)
         mask = -1 if slot is None else 1 << (slot + 1)
         res = p.rayTestBatch(starts.tolist(), ends.tolist(), collisionFilterMask=mask, physicsClientId=self._client)
-        n = len(res)
-        out_slot = np.full(n, NOTHING, dtype=np.int64)
-        frac = np.ones(n)
-        pts = ends.copy()
-        nrm = np.zeros((n, 3))
-        for i, (uid, _link, f, pos, normal) in enumerate(res):
-            if uid < 0:
-                continue
-            out_slot[i] = self._uid_slot.get(uid, BIN)
-            frac[i] = f
-            pts[i] = pos
-            nrm[i] = normal
-        return RayHits(slot=out_slot, fraction=frac, point=pts, normal=nrm)
+        return _ray_hits(res, ends, self._uid_slot)
 
     # ------------------------------------------------------------ acting
     def perturb(self, grasp: Grasp, rng: np.random.Generator) -> Grasp:
@@ -646,6 +662,89 @@ CONTACT_LEAD = 0.005
 GRIPPER_BODY_MASS = 0.1
 
 
+def _ray_hits(res, ends: np.ndarray, uid_slot: dict[int, int]) -> RayHits:
+    """``rayTestBatch``'s tuples as :class:`RayHits` (body uids mapped to slots, others to ``BIN``)."""
+    n = len(res)
+    out_slot = np.full(n, NOTHING, dtype=np.int64)
+    frac = np.ones(n)
+    pts = ends.copy()
+    nrm = np.zeros((n, 3))
+    for i, (uid, _link, f, pos, normal) in enumerate(res):
+        if uid < 0:
+            continue
+        out_slot[i] = uid_slot.get(uid, BIN)
+        frac[i] = f
+        pts[i] = pos
+        nrm[i] = normal
+    return RayHits(slot=out_slot, fraction=frac, point=pts, normal=nrm)
+
+
+class MeshRays:
+    """Rays on the objects' own meshes (:attr:`OutcomeSettings.geometry` ``"mesh"``).
+
+    A second DIRECT pybullet client that never steps: the bin, and one static
+    triangle mesh (``GEOM_FORCE_CONCAVE_TRIMESH``, Bullet's BVH mesh) per
+    object in ``sim``'s bin, built from :attr:`ObjectModel.vertices` /
+    ``faces`` and placed at its dynamic body's current pose before each
+    cast (bodies of picked objects removed). Collision groups are the
+    simulator's (bin 1, slot ``k`` ``1 << (k + 1)``), so ``slot`` masks
+    alike. Bullet reports a triangle hit from either side, with the normal
+    turned toward the ray's start, as a convex part hit from outside does.
+    Owned by a mesh-geometry :class:`Simulator`; a study may attach one to a
+    parts simulator to judge the same grasp both ways.
+    """
+
+    def __init__(self, sim: "Simulator"):
+        self._sim = sim
+        self._client = connect_direct()
+        self._finalizer = weakref.finalize(self, _disconnect, self._client)
+        self._shapes: "weakref.WeakKeyDictionary[ObjectModel, int]" = weakref.WeakKeyDictionary()
+        self._body: dict[tuple[int, ObjectModel], int] = {}  # (slot, model) -> body uid here
+        self._slot: dict[int, int] = {}  # body uid here -> slot
+        sim._build_bin(self._client)
+
+    def close(self) -> None:
+        self._finalizer()
+
+    def _sync(self) -> None:
+        sim, c = self._sim, self._client
+        live = {(k, sim._slot_model[k]): uid for k, uid in sim._slot_uid.items()}
+        for key in [k for k in self._body if k not in live]:
+            uid = self._body.pop(key)
+            del self._slot[uid]
+            p.removeBody(uid, physicsClientId=c)
+        for key, dyn_uid in live.items():
+            pos, orn = p.getBasePositionAndOrientation(dyn_uid, physicsClientId=sim._client)
+            uid = self._body.get(key)
+            if uid is not None:
+                p.resetBasePositionAndOrientation(uid, pos, orn, physicsClientId=c)
+                continue
+            slot, model = key
+            shape = self._shapes.get(model)
+            if shape is None:
+                shape = p.createCollisionShape(p.GEOM_MESH, fileName=sim._mesh_file(model),
+                                               flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=c)
+                self._shapes[model] = shape
+            uid = p.createMultiBody(0, shape, basePosition=pos, baseOrientation=orn, physicsClientId=c)
+            p.setCollisionFilterGroupMask(uid, -1, 1 << (slot + 1), -1, physicsClientId=c)
+            self._body[key] = uid
+            self._slot[uid] = slot
+
+    def cast(self, starts: np.ndarray, ends: np.ndarray, slot: int | None = None) -> RayHits:
+        """As :meth:`Simulator.cast_rays`, on the meshes."""
+        self._sync()
+        mask = -1 if slot is None else 1 << (slot + 1)
+        res = p.rayTestBatch(starts.tolist(), ends.tolist(), collisionFilterMask=mask, physicsClientId=self._client)
+        return _ray_hits(res, ends, self._slot)
+
+
+def _disconnect(client: int) -> None:
+    try:
+        p.disconnect(physicsClientId=client)
+    except p.error:
+        pass
+
+
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     return v / np.linalg.norm(v)
@@ -672,8 +771,5 @@ def _matrix_to_quat(R: np.ndarray) -> list[float]:
 
 
 def _cleanup(client: int, tmp: str) -> None:
-    try:
-        p.disconnect(physicsClientId=client)
-    except p.error:
-        pass
+    _disconnect(client)
     shutil.rmtree(tmp, ignore_errors=True)
