@@ -43,9 +43,15 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # execution noise: none (a perfect arm) and twice the default 2 mm / 2 deg
     "exec_noise_0": {"sim.outcome.exec_position_std": 0.0, "sim.outcome.exec_angle_std": 0.0},
     "exec_noise_4": {"sim.outcome.exec_position_std": 0.004, "sim.outcome.exec_angle_std": 0.06981317007977318},  # 4 deg
-    # object friction shifted by Dex-Net's robust-metric friction sigma (0.1), down and up
+    # object friction shifted by 0.1, down and up (first read as Dex-Net's robust-metric friction
+    # sigma; dex-net's config value 0.1 is a variance) ...
     "friction_minus_0.1": {"sim.outcome.object_friction_shift": -0.1},
     "friction_plus_0.1": {"sim.outcome.object_friction_shift": 0.1},
+    # ... and by that config's sigma, sqrt(0.1) ~ 0.32 (ParamsGaussianRV takes 0.1 as the covariance)
+    "friction_minus_0.32": {"sim.outcome.object_friction_shift": -0.31622776601683794},
+    "friction_plus_0.32": {"sim.outcome.object_friction_shift": 0.31622776601683794},
+    # the outcome and the camera on the objects' own meshes instead of the convex parts
+    "geometry_mesh": {"sim.outcome.geometry": "mesh"},
     # the world's suction seal tolerance: half and 1.5 x Dex-Net 3.0's "about 10 %"
     "seal_5pct": {"sim.outcome.seal_tolerance": 0.05},
     "seal_15pct": {"sim.outcome.seal_tolerance": 0.15},

@@ -215,8 +215,9 @@ class OutcomeSettings:
         world (pybullet's contacts and the jaw's friction-cone check), never
         in the planner's model of it; the result is floored at
         :data:`MIN_OBJECT_FRICTION`. 0 (default): the object set's own values.
-        The sensitivity study shifts it by +-0.1, Dex-Net's robust-metric
-        friction sigma (environment.md, "Sensitivity").
+        The sensitivity study shifts it by +-0.1 and by +-0.32, the sigma of
+        Dex-Net's robust-metric friction (its config's 0.1 is a variance;
+        environment.md, "Sensitivity").
     seal_tolerance : the *world's* suction seal tolerance (relative stretch
         of the contact ring) in the ``uneven_surface`` check; ``None``
         (default): the cup's own :attr:`~sfo_repro.grippers.SuctionGripper.seal_tolerance`
