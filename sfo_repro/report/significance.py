@@ -10,9 +10,11 @@
 giving the MPPH difference and ratio (the paper's "+107 %" is ratio - 1) and
 the SFR difference, each with a 95 % percentile-bootstrap interval that
 resamples whole trials, and two-sided permutation p-values. The Holm
-correction (statsmodels ``multipletests(method='holm')``) runs over the whole
-family: every MPPH and SFR p-value of the table, simulation and physical
-rows together.
+correction (statsmodels ``multipletests(method='holm')``) runs within each
+question, the families of :func:`sfo_repro.report.claims.holm_family`: the
+simulation's SFR and MPPH tests form one (Table II's), the physical ones
+another (Fig. 5's; none on the SIMULATED example, which tests nothing), so
+a test has the same adjusted p here and in ``claims.csv``.
 
 :func:`power_table` answers: how many heaps per policy does a lab need to
 detect an MPPH effect (Markov vs swap first) with 80 % power at alpha = 0.05,
@@ -33,6 +35,7 @@ import pandas as pd
 from sfo_repro import paper
 from sfo_repro.errors import UserInputError
 from sfo_repro.metrics import per_trial_table
+from sfo_repro.report import claims
 from sfo_repro.rng import as_generator
 from sfo_repro.stats import SETTINGS as STATS_SETTINGS, comparison_table, effect_size, holm, simulated_power
 
@@ -90,9 +93,12 @@ def significance_table(sim_log: pd.DataFrame | None, physical_log: pd.DataFrame 
                        physical_label: str = "physical logs", t_pick_s: float = 12.0, baseline: str = "markov",
                        n_resamples: int = STATS_SETTINGS.n_resamples,
                        n_permutations: int = STATS_SETTINGS.n_permutations,
-                       level: float = STATS_SETTINGS.level) -> pd.DataFrame:
+                       level: float = STATS_SETTINGS.level, physical_simulated: bool | None = None) -> pd.DataFrame:
     """Every policy against ``baseline``: simulation (paired) and physical
-    (independent) rows, Holm-adjusted over the whole table.
+    (independent) rows, Holm-adjusted within each question of the claims
+    (:func:`sfo_repro.report.claims.holm_family`: Table II's SFR and MPPH
+    tests; Fig. 5's, unless the physical logs are the SIMULATED example,
+    ``physical_simulated`` None: decided from their ``source`` column).
 
     sim_log : simulated attempt log (one run per env, policies on the same
         heaps) or None. physical_log : physical attempt logs or None.
@@ -115,14 +121,27 @@ def significance_table(sim_log: pd.DataFrame | None, physical_log: pd.DataFrame 
     if not parts:
         raise UserInputError("no logs to compare")
     table = pd.concat(parts, ignore_index=True)
-    p = holm(np.concatenate([table["p_mpph"].to_numpy(), table["p_sfr"].to_numpy()]))
-    table["p_mpph_holm"], table["p_sfr_holm"] = p[:len(table)], p[len(table):]
-    n_family = int(np.isfinite(np.concatenate([table["p_mpph"], table["p_sfr"]])).sum())
+    if physical_simulated is None:
+        physical_simulated = physical_log is not None and claims._is_simulated_example(physical_log)
+    # one test = one claim id, Holm within the claims' question (claims.holm_family): the same p_holm in claims.csv
+    tests = []
+    for i, row in enumerate(table.itertuples(index=False)):
+        physical = row.design == "independent"
+        for metric in ("mpph", "sfr"):
+            cid = f"VII-{metric}-{row.policy}" if physical else f"II-{row.env}-{metric}-{row.policy}"
+            tests.append(dict(i=i, metric=metric, id=cid, p_value=getattr(row, f"p_{metric}"),
+                              testable=not (physical and physical_simulated)))
+    tests = claims.apply_holm(pd.DataFrame(tests), testable=pd.DataFrame(tests)["testable"])
+    for metric in ("mpph", "sfr"):
+        sel = tests[tests["metric"] == metric].set_index("i")
+        table[f"p_{metric}_holm"] = sel["p_holm"].reindex(range(len(table))).to_numpy()
+    families = tests.groupby("i")["family"].agg(lambda f: "; ".join(sorted({x for x in f if x})) or
+                                                "no Holm family (simulated example data: not testable)")
     table["method"] = [
         f"95 % percentile bootstrap over whole trials ({'paired by heap' if d == 'paired' else 'each policy resampled independently'}), "
         f"{n_resamples} resamples; two-sided permutation test ({'paired label swaps' if d == 'paired' else 'label shuffles'}), "
-        f"{n_permutations} permutations; Holm (statsmodels method='holm') over all {n_family} p-values of this table"
-        for d in table["design"]]
+        f"{n_permutations} permutations; {families[i]} (statsmodels method='holm')"
+        for i, d in enumerate(table["design"])]
     return table[list(SIGNIFICANCE_COLUMNS)]
 
 

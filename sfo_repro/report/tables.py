@@ -272,6 +272,34 @@ def bootstrap_pooled_quantile(hists: np.ndarray, q: float, rng: np.random.Genera
     return (est, low, high, n_valid / n_resamples) if with_share else (est, low, high)
 
 
+def bootstrap_pooled_difference(hists_a: np.ndarray, hists_b: np.ndarray, q: float, rng: np.random.Generator, *,
+                                paired: bool, n_resamples: int = STATS_SETTINGS.n_resamples,
+                                level: float = SETTINGS.level) -> tuple[float, float, float, float]:
+    """(estimate, low, high, valid share) of quantile(b) - quantile(a) of
+    values pooled over trials (:func:`bootstrap_pooled_quantile`'s statistic
+    for two groups). Paired (simulation: row i of both is heap i): one index
+    draw resamples both; else each group is resampled on its own."""
+    rng = as_generator(rng)
+    a, b = np.asarray(hists_a, dtype=np.int64), np.asarray(hists_b, dtype=np.int64)
+    width = max(a.shape[1], b.shape[1])
+    a = np.pad(a, ((0, 0), (0, width - a.shape[1])))
+    b = np.pad(b, ((0, 0), (0, width - b.shape[1])))
+    if not len(a) or not len(b):
+        raise UserInputError("no trials to bootstrap")
+    if paired and len(a) != len(b):
+        raise UserInputError(f"paired samples differ in length ({len(a)} vs {len(b)})")
+    est = float(histogram_quantile(b.sum(axis=0), q) - histogram_quantile(a.sum(axis=0), q))
+    out = np.empty(n_resamples)
+    pos = 0
+    for size in resample_chunks(n_resamples, width * (len(a) + len(b))):
+        ia = rng.integers(0, len(a), size=(size, len(a)))
+        ib = ia if paired else rng.integers(0, len(b), size=(size, len(b)))
+        out[pos:pos + size] = histogram_quantile(b[ib].sum(axis=1), q) - histogram_quantile(a[ia].sum(axis=1), q)
+        pos += size
+    low, high, n_valid = percentile_interval(out, level)
+    return est, low, high, n_valid / n_resamples
+
+
 def failure_run_histograms(log: pd.DataFrame, trial_keys: Sequence[str] = ("source", "env", "policy", "trial"),
                            min_length: int = METRIC_SETTINGS.min_sequence) -> pd.DataFrame:
     """Per trial, a histogram of its sequential-failure run lengths.
