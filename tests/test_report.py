@@ -203,7 +203,9 @@ def test_table3_correlation_sign_and_paper_value():
     assert set(rows) == {"III-radius-sfr", "III-radius-posp", "III-radius-sfr-trials", "III-radius-posp-trials"}
     lfl = rows["III-radius-sfr"]
     assert (lfl["ours"], lfl["paper_value"], lfl["direction"], lfl["magnitude"]) == (-1.0, -1.0, "reproduced",
-                                                                                    "reproduced")
+                                                                                    "not applicable")
+    # the paper prints no correlation: its -1 is derived from its rows, marked so, with no magnitude verdict
+    assert lfl["paper_source"].startswith("derived") and math.isnan(lfl["effect_ratio"])
     assert "4 radius means" in lfl["quantity"] and rows["III-radius-sfr-trials"]["magnitude"] == "not applicable"
 
 
@@ -260,47 +262,101 @@ def test_verdict_rule(rule, interval, kw, expected):
     assert claims.verdict(rule, *interval, **kw) == expected
 
 
-@pytest.mark.parametrize("interval, paper_value, kw, expected", [
-    # the paper's value inside our interval: reproduced, however wide
-    ((60.0, 150.0), 107.0, {}, "reproduced"),
-    # +484 [442.6, 525.7] against the paper's +65: ratios 6.8-8.1, all above k = 2
-    ((442.6, 525.7), 65.0, {}, "not reproduced"),
-    # EGAD cluster MPPH +75 [37.1, 112.6] against +426: ratios 0.087-0.26, all below 1/2
-    ((37.14, 112.6), 426.0, {}, "not reproduced"),
-    # ratios 0.6-1.8 (inside [1/2, 2]) without containing the paper's value: still its size
-    ((60.0, 180.0), 100.0, {}, "reproduced"),
-    ((120.0, 180.0), 100.0, {}, "reproduced"),
-    # straddles the factor: ratio 1.5-3.0
-    ((150.0, 300.0), 100.0, {}, "inconclusive"),
-    # a negative paper value flips the ratio's bounds: SFR -4.134 [-4.521, -3.757] vs -0.962 -> 3.9-4.7
-    ((-4.521, -3.757), -0.962, {}, "not reproduced"),
-    ((-1.5, -0.7), -0.962, {}, "reproduced"),
-    # the other sign is never the paper's size
-    ((-114.1, -34.46), 366.0, {}, "not reproduced"),
-    # unbounded above, lower bound 13x the paper's: not its size
-    ((1388.0, float("inf")), 107.0, {}, "not reproduced"),
-    ((50.0, float("inf")), 107.0, {}, "reproduced"),  # contains it
-    ((float("nan"), float("nan")), 107.0, {}, "not estimable"),
-    ((1.0, 2.0), float("nan"), {}, "not applicable"),
-    ((1.0, 2.0), 0.0, {}, "not applicable"),  # no ratio to a zero effect
-    # additive margin (POSP "similar"): paper 0.03, m = 0.03 -> [0, 0.06]
-    ((0.01, 0.05), 0.03, {"margin": 0.03}, "reproduced"),
-    ((0.11, 0.14), 0.03, {"margin": 0.03}, "not reproduced"),
-    ((0.02, 0.08), 0.0, {"margin": 0.03}, "inconclusive"),
-    ((0.05, 0.08), 0.0, {"margin": 0.03}, "not reproduced"),
-    ((-0.01, 0.02), 0.0, {"margin": 0.03}, "reproduced"),
+Z = sps.norm.ppf(0.975)
+
+
+@pytest.mark.parametrize("est, interval, paper_value, kw, expected", [
+    # a wide interval that contains the paper's value no longer reproduces it: half-width 145 > 107 / 2
+    (150.0, (10.0, 300.0), 107.0, dict(n_ours=10, n_paper=10), "inconclusive"),
+    (105.0, (60.0, 150.0), 107.0, dict(n_ours=10, n_paper=10), "reproduced"),  # half-width 45 <= 53.5
+    ((50.0 + 200.0) / 2, (50.0, float("inf")), 107.0, dict(n_ours=10, n_paper=10), "inconclusive"),
+    # II-egad-mpph-cluster: 426 against [464, 513] (ours 488, n = n_paper = 500): se 12.5 each,
+    # 1.96 x 17.7 = 34.6 < |488 - 426| = 62 -> the two estimates disagree
+    (488.0, (464.0, 513.0), 426.0, dict(n_ours=500, n_paper=500), "not reproduced"),
+    # SFR -1.1 [-1.5, -0.7] against -0.962: agree (0.14 < 0.57), half-width 0.4 <= 0.481 -> reproduced
+    (-1.1, (-1.5, -0.7), -0.962, dict(n_ours=500, n_paper=500), "reproduced"),
+    # the same interval against a paper value it cannot tell from its double: half-width 0.4 > 0.3
+    (-1.1, (-1.5, -0.7), -0.6, dict(n_ours=500, n_paper=500), "inconclusive"),
+    # narrow enough but on both sides of 0: never the paper's size (the paper's SE is large at n_paper = 1)
+    (1.0, (-1.0, 3.0), 10.0, dict(n_ours=100, n_paper=1), "inconclusive"),
+    # ... and with the paper's SE at n_paper = 10 the two disagree: se 1.02, se_paper 3.23, 9 > 6.6
+    (1.0, (-1.0, 3.0), 10.0, dict(n_ours=100, n_paper=10), "not reproduced"),
+    # the other sign, tight: disagree
+    (-70.0, (-114.1, -34.46), 366.0, dict(n_ours=500, n_paper=500), "not reproduced"),
+    (float("nan"), (float("nan"), float("nan")), 107.0, dict(n_ours=10, n_paper=10), "not estimable"),
+    (1.5, (1.0, 2.0), float("nan"), dict(n_ours=10, n_paper=10), "not applicable"),
+    (1.5, (1.0, 2.0), 0.0, dict(n_ours=10, n_paper=10), "not applicable"),  # no factor of a zero effect
+    # additive margin (POSP "similar"): resolution = half-width <= m = 0.03
+    (0.03, (0.01, 0.05), 0.03, dict(n_ours=500, n_paper=500, margin=0.03), "reproduced"),
+    (0.125, (0.11, 0.14), 0.03, dict(n_ours=500, n_paper=500, margin=0.03), "not reproduced"),
+    (0.015, (-0.05, 0.08), 0.0, dict(n_ours=500, n_paper=500, margin=0.03), "inconclusive"),
 ])
-def test_magnitude_verdict(interval, paper_value, kw, expected):
-    assert claims.magnitude_verdict(*interval, paper_value, **kw) == expected
+def test_magnitude_verdict(est, interval, paper_value, kw, expected):
+    assert claims.magnitude_verdict(est, *interval, paper_value, **kw) == expected
+
+
+def test_paper_standard_error_is_our_spread_at_the_papers_n():
+    # interval width 2 z -> our se 1.0 at n = 50 heaps; at the paper's 500 heaps sqrt(50 / 500) of it
+    assert claims.paper_standard_error(-Z, Z, 50, 500) == pytest.approx(math.sqrt(0.1))
+    assert claims.paper_standard_error(0.0, 2 * Z, 10, 10) == pytest.approx(1.0)
+    assert math.isnan(claims.paper_standard_error(0.0, math.inf, 10, 10))
 
 
 def test_magnitude_factor_is_stated_once_and_effect_ratio_hand_computed():
     assert claims.SETTINGS.magnitude_factor == 2.0
-    assert claims.magnitude_verdict(150.0, 300.0, 100.0, factor=3.0) == "reproduced"
+    # half-width 75 around 100: too wide for a factor of 2 (<= 50), narrow enough for 3 (<= 66.7)? no: 75 > 66.7
+    assert claims.magnitude_verdict(100.0, 25.0, 175.0, 100.0, n_ours=500, n_paper=500, factor=2.0) == "inconclusive"
+    assert claims.magnitude_verdict(100.0, 25.0, 175.0, 100.0, n_ours=500, n_paper=500, factor=5.0) == "reproduced"
     ratio, lo, hi = claims.effect_ratio(484.0, 442.6, 525.7, 65.0)
     assert (ratio, lo, hi) == (pytest.approx(484 / 65), pytest.approx(442.6 / 65), pytest.approx(525.7 / 65))
     ratio, lo, hi = claims.effect_ratio(-4.134, -4.521, -3.757, -0.962)
     assert lo == pytest.approx(3.757 / 0.962) and hi == pytest.approx(4.521 / 0.962) and lo < ratio < hi
+
+
+def recheck(row) -> tuple[str, str]:
+    """The (direction, magnitude) verdicts of one claims row recomputed from
+    the row's own columns, written out here again on purpose (not calling
+    sfo_repro.report.claims), so that a rule and its implementation that drift
+    apart fail a test."""
+    rule, lo, hi, est, pv = row["rule"], row["ci_low"], row["ci_high"], row["ours"], row["paper_value"]
+    fixed = ("not testable (simulated example data)", "not testable (no deficit under oracle perception)")
+    if row["direction"] in fixed:
+        direction = row["direction"]
+    elif rule == "estimate":
+        direction = "not applicable"
+    elif math.isnan(lo) or math.isnan(hi):
+        direction = "not estimable"
+    else:
+        if rule in ("beats", "best"):
+            a, b = (lo, hi) if row["sign"] > 0 else (-hi, -lo)
+            t = 0.0
+        elif rule == "at_least":
+            a, b, t = lo, hi, -row["threshold"]
+        elif rule == "above":
+            a, b, t = lo, hi, row["threshold"]
+        else:  # below
+            a, b, t = -hi, -lo, -row["threshold"]
+        direction = "reproduced" if a > t else "not reproduced" if b < t else "inconclusive"
+    if row["magnitude"] in fixed:
+        return direction, row["magnitude"]
+    printed = row["paper_source"] == "printed"
+    if rule in ("above", "below") or not printed and rule != "estimate" or not np.isfinite(pv) or \
+            (rule != "at_least" and pv == 0):
+        return direction, "not applicable"
+    if math.isnan(est) or math.isnan(lo) or math.isnan(hi):
+        return direction, "not estimable"
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return direction, "inconclusive"
+    se = (hi - lo) / (2 * Z)
+    se_p = se * math.sqrt(row["n"] / row["n_paper"])
+    if abs(est - pv) > Z * math.sqrt(se ** 2 + se_p ** 2):
+        return direction, "not reproduced"
+    half = (hi - lo) / 2
+    if rule == "at_least":
+        ok = half <= claims.SETTINGS.posp_margin
+    else:
+        ok = (lo > 0 if pv > 0 else hi < 0) and half <= abs(pv) / 2
+    return direction, "reproduced" if ok else "inconclusive"
 
 
 def test_claims_on_constructed_logs():
@@ -310,8 +366,13 @@ def test_claims_on_constructed_logs():
                                                                  "swap": 0.9})
     phys = random_log(envs=("physical",), policies=("markov", "cluster", "cache", "circle", "swap"), n_trials=10,
                       p={"markov": 0.3, "cluster": 0.5, "cache": 0.5, "circle": 0.5, "swap": 0.6}, seed=3)
-    t = claims.build_claims(strong, None, phys, rng(0), physical_label="constructed", n_resamples=500)
+    plain = random_log(envs=("plain",), policies=("markov",), n_trials=10, p={"markov": 0.8}, seed=5)
+    sig = significance.significance_table(strong, phys, rng(1), n_resamples=300, n_permutations=300)
+    t = claims.build_claims(strong, None, phys, rng(0), physical_label="constructed", n_resamples=500,
+                            significance=sig, plain_log=plain)
     assert list(t.columns) == list(claims.CLAIM_COLUMNS)
+    for _, r in t.iterrows():  # every verdict follows from its own row
+        assert recheck(r) == (r["direction"], r["magnitude"]), r["id"]
     assert set(t["direction"]) | set(t["magnitude"]) <= set(claims.ALL_VERDICTS)
     assert t["id"].is_unique
     v = t.set_index("id")["direction"]
@@ -331,14 +392,33 @@ def test_claims_on_constructed_logs():
     assert row["ci_low"] <= row["ours"] <= row["ci_high"]
     assert row["effect_ratio"] == pytest.approx(row["ours"] / row["paper_value"])
     assert row["ratio_low"] == pytest.approx(row["ci_high"] / row["paper_value"])  # negative paper value: flipped
-    assert row["magnitude"] == claims.magnitude_verdict(row["ci_low"], row["ci_high"], row["paper_value"])
+    assert (row["n"], row["n_paper"]) == (25, 500)
     assert row["valid_share"] == 1.0
-    # Holm over the claims that carry a p-value (the beats rows on differences), none elsewhere
+    # the SFR / MPPH numbers are the significance table's, not a second bootstrap
+    s_row = sig[(sig["env"] == "type") & (sig["policy"] == "cluster")].iloc[0]
+    assert (row["ours"], row["ci_low"], row["ci_high"], row["p_value"]) == (
+        s_row["sfr_diff"], s_row["sfr_diff_low"], s_row["sfr_diff_high"], s_row["p_sfr"])
+    # Holm within one family per question; the same adjusted p as significance.csv's
     tested = t[np.isfinite(t["p_value"])]
     assert set(tested["rule"]) == {"beats"} and len(tested) == 4 * 6 + 3 + 8
-    assert np.allclose(tested["p_holm"], holm(tested["p_value"]))
-    assert (tested["family"] == f"Holm over the {len(tested)} claims with a permutation p-value").all()
+    for name, size in ((claims.FAMILY_TABLE_II, 24), (claims.FAMILY_CLUSTER_POSP, 3), (claims.FAMILY_FIG5, 8)):
+        fam = tested[tested["family"] == f"Holm over the {size} tests of: {name}"]
+        assert len(fam) == size and np.allclose(fam["p_holm"], holm(fam["p_value"]))
+    for metric in ("sfr", "mpph"):
+        ids = np.where(sig["design"] == "paired", "II-" + sig["env"] + f"-{metric}-" + sig["policy"],
+                       f"VII-{metric}-" + sig["policy"])
+        assert np.array_equal(t.set_index("id").loc[ids, "p_holm"].to_numpy(), sig[f"p_{metric}_holm"].to_numpy())
     assert t[t["rule"].isin(["above", "below"])]["magnitude"].eq("not applicable").all()
+    # no effect ratio where it means nothing: bounds, "at least" rows
+    assert t[t["rule"].isin(["above", "below", "at_least", "estimate"])]["effect_ratio"].isna().all()
+    # the missing claims have rows: MSL wherever the paper's is below Markov's, Fig. 5's swap MSL, Dex-Net's 95 %,
+    # and every number of values.json
+    ids = set(t["id"])
+    assert {"II-type-msl-cluster", "II-type-msl-swap", "II-placement-msl-circle", "II-egad-msl-swap",
+            "VII-best-msl", "I-plain-fresh-success-markov", "VII-reliability-markov", "VII-gain-circle-cache"} <= ids
+    assert "II-type-msl-circle" not in ids  # the paper's 3.0 = Markov's 3.0: no claim
+    assert t.set_index("id").loc["VII-gain-circle-cache", "paper_value"] == pytest.approx(7.1)
+    assert t.set_index("id").loc["I-plain-fresh-success-markov", "threshold"] == 0.95
     # every verdict survives a CSV round trip (no value pandas reads back as NaN, such as "n/a")
     import io
 
@@ -379,8 +459,7 @@ def test_mpph_gain_with_mostly_zero_markov_heaps_is_unbounded():
     assert row["valid_share"] == pytest.approx(1 - 0.9 ** 10, abs=0.03)
     assert row["ci_high"] == math.inf and 0 < row["ci_low"] <= 900.0
     assert row["direction"] == "reproduced"
-    lo = row["ci_low"]  # the magnitude follows the same rule as everywhere else
-    assert row["magnitude"] == ("reproduced" if lo <= 107 else "not reproduced" if lo / 107 > 2 else "inconclusive")
+    assert row["magnitude"] == "inconclusive"  # an unbounded interval cannot tell a factor of 2
 
 
 # ---------------------------------------------------------------- significance / power
@@ -397,9 +476,19 @@ def test_significance_holm_over_whole_family_and_method_text():
     # every interval carries its share of valid resamples; these samples have no empty side
     valid = t[["mpph_diff_valid", "mpph_ratio_valid", "p_mpph_valid"]].to_numpy()
     assert (valid == 1.0).all() and t["sfr_diff_valid"].between(0.99, 1.0).all()
-    family = holm(np.concatenate([t["p_mpph"], t["p_sfr"]]))
-    assert np.allclose(t["p_mpph_holm"], family[:5]) and np.allclose(t["p_sfr_holm"], family[5:])
+    # one Holm family per question: the 8 simulated tests (Table II's), the 2 physical ones (Fig. 5's)
+    sim_rows, phys_rows = t[t["design"] == "paired"], t[t["design"] == "independent"]
+    family = holm(np.concatenate([sim_rows["p_mpph"], sim_rows["p_sfr"]]))
+    assert np.allclose(sim_rows["p_mpph_holm"], family[:4]) and np.allclose(sim_rows["p_sfr_holm"], family[4:])
+    family = holm([phys_rows["p_mpph"].iloc[0], phys_rows["p_sfr"].iloc[0]])
+    assert np.allclose([phys_rows["p_mpph_holm"].iloc[0], phys_rows["p_sfr_holm"].iloc[0]], family)
     assert all("300 resamples" in m and "300 permutations" in m and "method='holm'" in m for m in t["method"])
+    assert "Holm over the 8 tests of: Table II" in t["method"].iloc[0]
+    # the SIMULATED example tests nothing: its rows are in no family
+    ex = significance.significance_table(sim, phys, rng(0), n_resamples=300, n_permutations=300,
+                                         physical_simulated=True)
+    assert ex.loc[ex["design"] == "independent", ["p_mpph_holm", "p_sfr_holm"]].isna().all().all()
+    assert np.allclose(ex.loc[ex["design"] == "paired", "p_mpph_holm"], t.loc[t["design"] == "paired", "p_mpph_holm"])
     phys_row = t[t["design"] == "independent"].iloc[0]
     assert phys_row["mpph_ratio_paper"] == pytest.approx(168.3 / 81.4)
     assert phys_row["mpph_gain_pct"] == pytest.approx(100 * (phys_row["mpph_ratio"] - 1))
@@ -695,3 +784,63 @@ def test_deficit_answers_follow_the_interval_and_the_sign_of_the_gap():
     for (low, high, gap), want in cases.items():
         assert _answer(low, high, gap) == want
     assert set(cases.values()) == set(DEFICIT_ANSWERS)
+
+
+def test_best_other_uses_one_nan_rule_for_point_and_interval():
+    # Markov picks in one heap of 10 (SFR undefined in the other nine): a resample without that heap has no
+    # Markov SFR, with probability 0.9 ** 10 = 35 %. The runner-up is then cluster, as it is for the point
+    # (nanmin), so the interval of swap - best other is defined in every resample.
+    seqs = {"markov": ["0001"] + ["0" * 20] * 9, "cluster": ["0011", "0101"] * 5, "swap": ["0111", "1011"] * 5}
+    phys = hand_log(seqs, env="", n_objects=2).drop(columns=["radius"])
+    rows = {r["id"]: r for r in claims.physical_claims(phys, rng(0), data_label="x", n_resamples=2000,
+                                                       n_permutations=100, simulated=False)}
+    best = rows["VII-best-sfr"]
+    assert best["valid_share"] == 1.0 and np.isfinite(best["ci_low"]) and np.isfinite(best["ci_high"])
+    t = per_trial_table(phys, 12.0).groupby("policy")["sfr"].mean()
+    assert best["ours"] == pytest.approx(t["swap"] - min(t["cluster"], t["markov"]))
+
+
+def test_claims_robustness_is_the_sensitivity_tables():
+    from sfo_repro.report import sensitivity
+
+    long = pd.DataFrame([
+        dict(id="II-type-sfr-swap", claim="c", variant="default", direction="reproduced"),
+        dict(id="II-type-sfr-swap", claim="c", variant="depth_noise_on", direction="inconclusive"),
+        dict(id="II-type-mpph-swap", claim="d", variant="default", direction="reproduced"),
+        dict(id="II-type-mpph-swap", claim="d", variant="depth_noise_on", direction="reproduced"),
+    ]).assign(magnitude="inconclusive", effect_ratio=np.nan)
+    table = pd.DataFrame({"id": ["II-type-sfr-swap", "II-type-mpph-swap", "VII-best-sfr"]})
+    out = claims.with_robustness(table, long)
+    assert out["robust"].tolist() == ["no", "yes", "not studied"]
+    assert out["flips_under"].iloc[0] == "depth_noise_on (inconclusive)"
+    wide = sensitivity.wide_table(long).set_index("id")
+    for r in out.iloc[:2].itertuples():
+        assert ("yes" if wide.at[r.id, "robust"] else "no") == r.robust and wide.at[r.id, "flips_under"] == r.flips_under
+    assert claims.with_robustness(table, None)["robust"].str.startswith("not studied").all()
+
+
+def test_claims_read_inputs_refuses_other_runs(tmp_path):
+    with pytest.raises(UserInputError, match="significance.csv does not exist"):
+        claims.read_inputs(tmp_path, n_trials=4, seed=0, variant=None, sensitivity_trials=2)
+    pd.DataFrame({"design": ["paired"], "n_pairs": [4]}).to_csv(tmp_path / "significance.csv", index=False)
+    (tmp_path / "significance.provenance.json").write_text('{"parameters": {"seed": 0, "variant": null}}')
+    sig, long = claims.read_inputs(tmp_path, n_trials=4, seed=0, variant=None, sensitivity_trials=2)
+    assert len(sig) == 1 and long is None
+    with pytest.raises(UserInputError, match="n_pairs"):
+        claims.read_inputs(tmp_path, n_trials=5, seed=0, variant=None, sensitivity_trials=2)
+    with pytest.raises(UserInputError, match="seed"):
+        claims.read_inputs(tmp_path, n_trials=4, seed=1, variant=None, sensitivity_trials=2)
+    pd.DataFrame({"id": ["x"], "n_trials": [3]}).to_csv(tmp_path / "sensitivity_long.csv", index=False)
+    with pytest.raises(UserInputError, match="sensitivity_long.csv: made with n_trials = 3"):
+        claims.read_inputs(tmp_path, n_trials=4, seed=0, variant=None, sensitivity_trials=2)
+
+
+def test_msl_difference_hand_computed():
+    # heap i of both: Markov's runs 2, 3 / 4; swap's 2 / 2 -> pooled medians 3 and 2, difference -1;
+    # paired resamples of identical heap pairs keep it at -1 exactly
+    a = np.array([[0, 0, 1, 1, 0], [0, 0, 0, 0, 1]])
+    b = np.array([[0, 0, 1], [0, 0, 1]])
+    est, lo, hi, share = tables.bootstrap_pooled_difference(a, b, 0.5, rng(0), paired=True, n_resamples=500)
+    assert est == -1.0 and share == 1.0 and lo <= -1.0 <= hi
+    assert tables.bootstrap_pooled_difference(a[[0, 0]], b, 0.5, rng(0), paired=True, n_resamples=200)[1:3] == (
+        -0.5, -0.5)
