@@ -176,3 +176,50 @@ def test_make_lab_serves(workspace):
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
     shutil.rmtree(workspace / "lab", ignore_errors=True)
+
+
+def test_results_block_is_generated_from_the_committed_artefacts():
+    """Every count and range of the README's results block is what
+    paper_figures/claims.csv and sensitivity_long.csv give (regenerate it with
+    ``python -m sfo_repro.report.readme`` after regenerating the artefacts)."""
+    from sfo_repro.report import readme
+
+    assert readme.current_block(README) == readme.artefact_block(REPO_ROOT / "paper_figures"), (
+        "README.md's results block is stale: run python -m sfo_repro.report.readme")
+
+
+def test_results_block_counts_and_flips_hand_computed():
+    import pandas as pd
+
+    from sfo_repro.report import readme
+
+    claims = pd.DataFrame({"id": ["II-type-sfr-swap", "II-type-mpph-swap", "VI-egad-reliability-swap"],
+                           "direction": ["reproduced", "reproduced", "not reproduced"],
+                           "magnitude": ["inconclusive", "not reproduced", "not applicable"],
+                           "ours": [-1.0, 200.0, 0.2], "ci_low": [-1.5, 150.0, 0.1], "ci_high": [-0.5, 250.0, 0.3],
+                           "paper_value": [-0.963, 65.0, 0.85], "effect_ratio": [1.04, 3.08, float("nan")]})
+    long = pd.DataFrame({"id": ["II-type-sfr-swap"] * 3 + ["II-type-mpph-swap"] * 3,
+                         "claim": ["a"] * 3 + ["b"] * 3,
+                         "variant": ["default", "depth_noise_on", "seal_5pct"] * 2,
+                         "direction": ["reproduced", "not reproduced", "reproduced",
+                                       "reproduced", "inconclusive", "reproduced"],
+                         "n_trials": 50})
+    block = readme.results_block(claims, long)
+    assert "| reproduced | inconclusive | 1 |" in block and "| not reproduced | not applicable | 1 |" in block
+    assert "3 claims in all." in block
+    assert "our MPPH gain over Markov is 3.08x the paper's, our SFR gain 1.04x" in block
+    assert "- **Direction not reproduced** (1): `VI-egad-reliability-swap`." in block
+    assert "0 of 2 claims keep their direction verdict" in block
+    assert "`depth_noise_on`: 2 claims change their direction verdict (1 to inconclusive, 1 to not reproduced)" in block
+    assert "`seal_5pct`: no claim changes its direction verdict." in block
+
+
+def test_readme_states_no_claims_count_outside_the_generated_block():
+    """The results section's prose outside the block types no verdict count
+    (the counts live in the generated block only)."""
+    from sfo_repro.report import readme
+
+    text = README.read_text()
+    section = text[text.index("## Results"):text.index("## How long it takes")]
+    outside = section.replace(readme.current_block(README), "")
+    assert not re.search(r"\b\d+ (of \d+ )?claims\b", outside), re.findall(r"[^.]*\b\d+ (?:of \d+ )?claims\b", outside)
