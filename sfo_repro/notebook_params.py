@@ -109,8 +109,26 @@ def quick_overrides(notebook: str) -> dict[str, Any]:
 
 def start(notebook: str, **params) -> Artefacts:
     """Validate a notebook's parameters against its declaration and open its
-    output folder: every shipped notebook's first library call."""
-    return _start_artefacts(notebook, {p.name: p for p in declared(notebook)}, **params)
+    output folder: every shipped notebook's first library call.
+
+    The run is **full scale** when every parameter that ``--quick`` changes
+    (:func:`quick_overrides`: heaps, resamples, ...) has its full value, or,
+    for a notebook without such parameters (its quick run is its full run),
+    when it writes into the committed ``paper_figures/``; its artefacts are
+    then written only from a clean tree and record the commit
+    (:meth:`sfo_repro.provenance.Artefacts.check_clean`)."""
+    from pathlib import Path
+
+    from sfo_repro.paths import REPO_ROOT
+
+    decl = declared(notebook)
+    scale = [p for p in decl if p.name in quick_overrides(notebook)]
+    if scale:
+        full_scale = all(params.get(p.name, p.full) == p.full for p in scale)
+    else:
+        out = Path(str(params.get("out_dir", "")))
+        full_scale = (out if out.is_absolute() else REPO_ROOT / out).resolve() == (REPO_ROOT / "paper_figures").resolve()
+    return _start_artefacts(notebook, {p.name: p for p in decl}, full_scale=full_scale, **params)
 
 
 def execution(art: Artefacts):

@@ -99,7 +99,7 @@ def _cpu_model() -> str:
 
 #: Keys of an artefact's provenance record that ``extra`` may not replace.
 _RECORD_KEYS = frozenset({"artefact", "files", "notebook", "parameters", "seed", "git", "versions", "machine",
-                          "seconds_since_notebook_start", "written_at"})
+                          "seconds_since_notebook_start", "written_at", "full_scale"})
 
 
 def portable_params(params: dict) -> dict:
@@ -166,25 +166,46 @@ class Artefacts:
     out_dir: Path
     started: float = field(default_factory=time.time)
     written: list[str] = field(default_factory=list)
+    #: the parameters are the notebook's full-scale ones (:func:`sfo_repro.notebook_params.start`):
+    #: its artefacts are then written only from a clean tree (:meth:`check_clean`)
+    full_scale: bool = False
 
-    def _provenance(self, stem: str, files: list[str], extra: dict | None) -> dict:
+    def check_clean(self, stem: str) -> dict:
+        """The git record for an artefact about to be written; a full-scale
+        artefact from a tree whose tracked files (outside ``paper_figures/``)
+        differ from the commit is refused (:class:`UserInputError`): a
+        number one cites must name the code that produced it. Outside a git
+        checkout the record says so (commit None) and nothing is refused."""
+        record = git_commit()
+        if self.full_scale and record["dirty"]:
+            raise UserInputError(
+                f"{self.notebook}: refusing to write the full-scale artefact {stem!r} from a modified tree "
+                f"(commit {record['commit']}; `git status` lists the changes): commit them first, or run at "
+                "--quick scale")
+        return record
+
+    def _provenance(self, stem: str, files: list[str], extra: dict | None, git: dict | None = None) -> dict:
         clash = set(extra or {}) & _RECORD_KEYS
         if clash:
             raise ValueError(f"extra provenance keys {sorted(clash)} would replace the record's own")
         return {
             "artefact": stem, "files": files, "notebook": self.notebook, "parameters": portable_params(self.params),
-            "seed": self.params.get("seed"), "git": git_commit(), "versions": package_versions(), "machine": machine(),
+            "full_scale": self.full_scale,
+            "seed": self.params.get("seed"), "git": git or git_commit(), "versions": package_versions(),
+            "machine": machine(),
             "seconds_since_notebook_start": round(time.time() - self.started, 2),
             "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **portable_params(extra or {}),
         }
 
-    def _finish(self, stem: str, files: list[str], extra: dict | None) -> list[Path]:
-        atomic_write_text(self.out_dir / f"{stem}.provenance.json", json.dumps(self._provenance(stem, files, extra), indent=1, default=str) + "\n")
+    def _finish(self, stem: str, files: list[str], extra: dict | None, git: dict | None = None) -> list[Path]:
+        record = self._provenance(stem, files, extra, git)
+        atomic_write_text(self.out_dir / f"{stem}.provenance.json", json.dumps(record, indent=1, default=str) + "\n")
         self.written.extend(files)
         return [self.out_dir / f for f in files]
 
     def save_table(self, df, stem: str, *, formats=("csv", "md", "tex"), extra: dict | None = None, float_format="%.3f") -> list[Path]:
         """Write ``df`` as ``stem.csv`` / ``.md`` / ``.tex`` (+ provenance)."""
+        git = self.check_clean(stem)
         files = []
         for fmt in formats:
             if fmt == "csv":
@@ -197,10 +218,11 @@ class Artefacts:
                 raise ValueError(fmt)
             atomic_write_text(self.out_dir / f"{stem}.{fmt}", text)
             files.append(f"{stem}.{fmt}")
-        return self._finish(stem, files, extra)
+        return self._finish(stem, files, extra, git)
 
     def save_figure(self, fig, stem: str, *, extra: dict | None = None) -> list[Path]:
         """Write a matplotlib Figure as ``stem.png`` (150 dpi) and ``stem.pdf``."""
+        git = self.check_clean(stem)
         files = []
         for fmt in ("png", "pdf"):
             path = self.out_dir / f"{stem}.{fmt}"
@@ -211,14 +233,30 @@ class Artefacts:
         import matplotlib.pyplot as plt
 
         plt.close(fig)
-        return self._finish(stem, files, extra)
+        return self._finish(stem, files, extra, git)
 
     def save_json(self, obj, stem: str, *, extra: dict | None = None) -> list[Path]:
+        git = self.check_clean(stem)
         atomic_write_text(self.out_dir / f"{stem}.json", json.dumps(obj, indent=1, default=str) + "\n")
-        return self._finish(stem, [f"{stem}.json"], extra)
+        return self._finish(stem, [f"{stem}.json"], extra, git)
 
 
-def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Artefacts:
+def artefact_git(out_dir: Path, filename: str) -> dict:
+    """The git record (commit, dirty) of the provenance file beside an
+    artefact (``<stem>.provenance.json``; an executed notebook copy has none:
+    {"commit": None, "dirty": None})."""
+    stem = Path(filename).name.split(".", 1)[0]
+    path = Path(out_dir) / f"{stem}.provenance.json"
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {"commit": None, "dirty": None}
+    git = record.get("git") or {}
+    return {"commit": git.get("commit"), "dirty": git.get("dirty"), "full_scale": record.get("full_scale")}
+
+
+def start(notebook: str, schema: dict[str, Param] | None = None, *, full_scale: bool = False,
+          **params) -> Artefacts:
     """Validate a notebook's parameters and open its output folder.
 
     ``schema`` : the parameters the notebook accepts, by name (the shipped
@@ -226,7 +264,8 @@ def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Ar
     calls this one; a notebook of your own passes its own). ``out_dir`` is
     always accepted and required. A parameter not in the schema is refused
     (papermill only *warns* about a misspelt parameter, so this is where it
-    stops).
+    stops). ``full_scale`` : the artefacts are full-scale ones, written only
+    from a clean tree (:meth:`Artefacts.check_clean`).
     """
     known = {"out_dir": Param("out_dir", str), **(schema or {})}
     for name, value in params.items():
@@ -240,7 +279,7 @@ def start(notebook: str, schema: dict[str, Param] | None = None, **params) -> Ar
     if not out_dir.is_absolute():
         out_dir = REPO_ROOT / out_dir
     writable_dir(out_dir)
-    return Artefacts(notebook, dict(params), out_dir)
+    return Artefacts(notebook, dict(params), out_dir, full_scale=full_scale)
 
 
 def _markdown(df, float_format: str) -> str:

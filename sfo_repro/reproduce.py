@@ -4,7 +4,11 @@
 file of ``paper_figures/`` (each artefact has exactly one producer).
 :func:`reproduce` executes them with papermill on the project's named kernel,
 writes the executed copies to ``<out>/notebooks/`` and a ``MANIFEST.json``
-listing every artefact with its producing notebook.
+listing every artefact with its producing notebook and its producing commit
+(``git``, read from the artefact's provenance record; an executed notebook
+copy has none), and ``artefact_commits``, every commit that produced one:
+a single commit when one full run from a clean tree made them all, several
+after partial ``--only`` runs at different commits.
 
 Notebooks run in the order of :data:`NOTEBOOKS`, which is also their file
 numbering: the sensitivity study (08) and then the claims notebook (09) run
@@ -196,10 +200,17 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
             stale.unlink()  # an executed copy of a notebook the map no longer has (e.g. one renumbered)
     from sfo_repro.provenance import git_commit, machine, package_versions
 
+    from sfo_repro.provenance import artefact_git
+
+    artefacts = [{**a, "git": artefact_git(out, a["path"])} for a in sorted(entries.values(), key=lambda a: a["path"])]
+    commits = sorted({a["git"]["commit"] for a in artefacts if a["git"]["commit"]})
     manifest = {
         "quick": quick, "git": git_commit(), "versions": package_versions(), "machine": machine(),
         "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "seconds": timings, "artefacts": sorted(entries.values(), key=lambda a: a["path"]),
+        "seconds": timings,
+        # cite each artefact's own producing commit (artefacts[].git); one commit when a full run made them all
+        "artefact_commits": commits,
+        "artefacts": artefacts,
     }
     atomic_write_text(manifest_path, json.dumps(manifest, indent=1) + "\n")
     return manifest

@@ -752,6 +752,44 @@ def test_provenance_dirty_ignores_the_artefacts_a_reproduction_rewrites(tmp_path
     assert provenance.git_commit()["dirty"] is True
 
 
+def test_full_scale_artefacts_only_from_a_clean_tree_and_the_manifest_names_each_commit(tmp_path, monkeypatch):
+    import json
+    import subprocess
+
+    from sfo_repro import notebook_params, provenance, reproduce
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout
+
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "init")
+    monkeypatch.setattr(provenance, "REPO_ROOT", tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    full = notebook_params.start("05_significance", **{**notebook_params.full_values("05_significance"),
+                                                       "out_dir": str(out)})
+    quick = notebook_params.start("05_significance", **{**notebook_params.full_values("05_significance"),
+                                                        **notebook_params.quick_overrides("05_significance"),
+                                                        "out_dir": str(out)})
+    assert full.full_scale and not quick.full_scale
+    full.save_table(pd.DataFrame({"a": [1]}), "power", formats=("csv",))
+    sha = git("rev-parse", "HEAD").strip()
+    assert json.loads((out / "power.provenance.json").read_text())["git"] == {"commit": sha, "dirty": False}
+    (tmp_path / "code.py").write_text("x = 2\n")  # the code changed
+    with pytest.raises(UserInputError, match="modified tree"):
+        full.save_table(pd.DataFrame({"a": [2]}), "significance", formats=("csv",))
+    assert not (out / "significance.csv").exists()
+    quick.save_table(pd.DataFrame({"a": [2]}), "significance", formats=("csv",))  # a smoke run may be dirty
+    assert json.loads((out / "significance.provenance.json").read_text())["git"]["dirty"] is True
+    # the manifest lists each artefact's own producing commit
+    assert provenance.artefact_git(out, "power.csv") == {"commit": sha, "dirty": False, "full_scale": True}
+    assert provenance.artefact_git(out, "notebooks/05_significance.ipynb")["commit"] is None
+    spec = next(s for s in reproduce.NOTEBOOKS if s.name == "significance")
+    assert set(reproduce.manifest_entries(spec)) >= {"power.csv", "significance.csv"}
+
+
 def test_provenance_extras_hold_no_absolute_path_and_never_replace_the_record(tmp_path):
     """A notebook's extra fields (e.g. the physical CSVs it read) are made
     repository-relative like its parameters; an extra named as one of the
