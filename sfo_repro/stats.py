@@ -438,6 +438,83 @@ def simulated_power(mean_a: float, mean_b: float, sd_a: float, sd_b: float, n_pe
     return float(np.mean(p < alpha))
 
 
+def _stream(seed_seq: np.random.SeedSequence, n: int) -> np.random.Generator:
+    """The generator of one candidate size ``n``: the same stream for the same
+    n (common random numbers across the search), derived from ``seed_seq``."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed_seq.entropy,
+                                                                      spawn_key=(*seed_seq.spawn_key, int(n)))))
+
+
+def bootstrap_power(baseline, other, n_per_policy: int, rng: np.random.Generator, *, level: float = SETTINGS.level,
+                    n_experiments: int = 400, n_resamples: int = 400) -> float:
+    """Power of the claims' direction verdict for an experiment of
+    ``n_per_policy`` heaps per policy, by bootstrap from a pilot (no normal
+    theory): each of ``n_experiments`` experiments draws ``n_per_policy``
+    heaps with replacement from each pilot sample (``baseline``, ``other``:
+    per-heap values, NaN = undefined and left out), and succeeds when its
+    ``level`` percentile-bootstrap interval (``n_resamples`` resamples, each
+    policy resampled on its own, as for physical logs) of mean(other) -
+    mean(baseline) excludes 0 on the pilot's side. Returns the share of
+    successes (Monte-Carlo SE sqrt(p (1 - p) / n_experiments): 0.02 at
+    p = 0.8 and 400 experiments). It is the power of the verdict rule as the
+    claims apply it: at a handful of heaps a percentile interval covers less
+    than its 95 %, so the answer there is smaller than an exact test's."""
+    rng = as_generator(rng)
+    a = np.asarray(baseline, dtype=np.float64)
+    b = np.asarray(other, dtype=np.float64)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if len(a) < 2 or len(b) < 2:
+        raise UserInputError(f"the pilot needs >= 2 heaps with a value per policy (has {len(a)} and {len(b)})")
+    sign = np.sign(b.mean() - a.mean())
+    if sign == 0:
+        raise UserInputError("the pilot's two policies have equal means: no number of heaps detects a zero difference")
+    n = int(n_per_policy)
+    q = ((1.0 - level) / 2.0, (1.0 + level) / 2.0)
+    hits = 0
+    chunk = max(1, 2_000_000 // max(1, n_resamples * n))
+    for start in range(0, n_experiments, chunk):
+        e = min(chunk, n_experiments - start)
+        xa = a[rng.integers(0, len(a), size=(e, n))]
+        xb = b[rng.integers(0, len(b), size=(e, n))]
+        ia = rng.integers(0, n, size=(e, n_resamples, n))
+        ib = rng.integers(0, n, size=(e, n_resamples, n))
+        diff = (np.take_along_axis(xb[:, None, :], ib, axis=2).mean(axis=2)
+                - np.take_along_axis(xa[:, None, :], ia, axis=2).mean(axis=2))
+        low, high = np.quantile(diff, q, axis=1)
+        hits += int(np.count_nonzero(low > 0 if sign > 0 else high < 0))
+    return hits / n_experiments
+
+
+def bootstrap_heaps_needed(baseline, other, rng: np.random.Generator, *, power: float = 0.8,
+                           level: float = SETTINGS.level, n_experiments: int = 400, n_resamples: int = 400,
+                           max_heaps: int = 5000) -> tuple[int, float, float]:
+    """(n, power at n, power at n - 1): the smallest number of heaps per
+    policy at which :func:`bootstrap_power` reaches ``power`` (doubling from
+    2, then bisection; every candidate n uses its own fixed stream, so the
+    search compares sizes on common random numbers). More than ``max_heaps``
+    -> :class:`UserInputError`."""
+    rng = as_generator(rng)
+    seq = rng.spawn(1)[0].bit_generator.seed_seq
+    cache: dict[int, float] = {}
+
+    def pw(n):
+        if n not in cache:
+            cache[n] = bootstrap_power(baseline, other, n, _stream(seq, n), level=level, n_experiments=n_experiments,
+                                       n_resamples=n_resamples)
+        return cache[n]
+
+    lo, hi = 1, 2
+    while pw(hi) < power:
+        lo, hi = hi, hi * 2
+        if hi > max_heaps:
+            raise UserInputError(f"the pilot's effect needs more than {max_heaps} heaps per policy for "
+                                 f"{power:.0%} power")
+    while hi - lo > 1:  # pw(lo) < power <= pw(hi) (lo = 1: not evaluated)
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if pw(mid) >= power else (mid, hi)
+    return hi, pw(hi), (pw(hi - 1) if hi - 1 >= 2 else float("nan"))
+
+
 # ---------------------------------------------------------------------------
 # tables
 

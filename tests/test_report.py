@@ -500,7 +500,8 @@ def test_significance_holm_over_whole_family_and_method_text():
 def test_power_table_matches_heaps_needed_and_simulation():
     # per-trial MPPH = 300 r / attempts spreads from 30 to 270 (timed by T_pick = 12 s): SD ~ 80
     seqs = ["1" * i + "0" * (10 - i) for i in range(1, 10)]
-    phys = hand_log({"markov": seqs, "swap": seqs[::-1] + ["11111"]}, env="", n_objects=10).drop(columns=["duration_s"])
+    phys = hand_log({"markov": seqs, "swap": [s[::-1].replace("0", "1", 3) for s in seqs] + ["11111"]}, env="",
+                    n_objects=10).drop(columns=["duration_s"])
     t = significance.power_table(phys, rng(0), physical_label="constructed", all_policies=False)
     row = t.iloc[0]
     trials = per_trial_table(phys, 12.0)
@@ -511,9 +512,28 @@ def test_power_table_matches_heaps_needed_and_simulation():
     assert (row["mean_baseline"], row["mean_policy"]) == (pytest.approx(ma), pytest.approx(mb))
     assert (row["sd_baseline"], row["sd_policy"]) == (pytest.approx(sa), pytest.approx(sb))
     assert (row["paper_mean_baseline"], row["paper_mean_policy"]) == (81.4, 168.3)  # beside, not mixed in
-    assert row["heaps_per_policy"] == heaps_needed(ma, mb, sa, sb)
-    assert row["simulated_power_at_n"] >= 0.8 - 0.02
-    assert "constructed" in row["source"] and (row["n_baseline"], row["n_policy"]) == (9, 10)
+    # by bootstrap from the pilot's heaps: its power at the answer reaches 80 %, one heap fewer does not
+    assert row["simulated_power_at_n"] >= 0.8 and not row["simulated_power_at_n_minus_1"] >= 0.8
+    assert "bootstrap" in row["method"] and "t-test" not in row["method"]
+    assert row["source"] == "pilot: constructed" and (row["n_baseline"], row["n_policy"]) == (9, 10)
+    # the same answer as the search itself gives on these heaps (deterministic from the seed)
+    again = significance.power_table(phys, rng(0), physical_label="constructed", all_policies=False).iloc[0]
+    assert again["heaps_per_policy"] == row["heaps_per_policy"]
+    # the shipped SIMULATED example is a demonstration, and says so
+    demo = significance.power_table(phys, rng(0), physical_label="example", all_policies=False, simulated=True)
+    assert demo["source"].iloc[0].startswith("DEMONSTRATION")
+
+
+def test_bootstrap_power_agrees_with_the_t_test_on_normal_data():
+    from sfo_repro.stats import bootstrap_heaps_needed, bootstrap_power
+
+    g = rng(0)
+    a, b = g.normal(100, 50, 5000), g.normal(140, 50, 5000)  # a pilot so large it is the population: d = 0.8
+    n, at_n, below = bootstrap_heaps_needed(a, b, rng(1))
+    assert abs(n - heaps_needed(a.mean(), b.mean(), a.std(), b.std())) <= 3  # t-test: 25-26
+    assert at_n >= 0.8 > below
+    with pytest.raises(UserInputError, match="equal means"):
+        bootstrap_power(np.ones(4), np.ones(4), 4, rng(0))
 
 
 def test_power_table_from_the_papers_means_and_standard_errors():

@@ -16,13 +16,11 @@ simulation's SFR and MPPH tests form one (Table II's), the physical ones
 another (Fig. 5's; none on the SIMULATED example, which tests nothing), so
 a test has the same adjusted p here and in ``claims.csv``.
 
-:func:`power_table` answers: how many heaps per policy does a lab need to
-detect an MPPH effect (Markov vs swap first) with 80 % power at alpha = 0.05,
-with a two-sided two-sample t-test? Means and standard deviations come from
-one source, never mixed: the paper's Fig. 5 (its means, SD = SE x sqrt(10))
-when its standard errors are available, else the analysed physical logs
-(their means and sample SDs; ``source`` says which). The answer is checked
-by simulation (normal draws with those moments) at n and n - 1.
+:func:`power_table` answers a lab's question: how many heaps per policy do
+we need for the MPPH comparison with Markov (swap first) to come out
+"reproduced" with 80 % power? From a pilot the lab supplies (its physical
+CSVs) by bootstrap, resampling the pilot's heaps (no normal theory); on the
+shipped SIMULATED example the rows are labelled a demonstration.
 """
 
 from __future__ import annotations
@@ -44,12 +42,13 @@ from sfo_repro.stats import SETTINGS as STATS_SETTINGS, comparison_table, effect
 class PowerSettings:
     """alpha : two-sided test level. power : target power.
     n_simulations : simulated experiments per power check (Monte-Carlo SE of
-    a power near 0.8 is about 0.006 at 4000).
+    a power near 0.8 is about 0.02 at 400; the bootstrap from a pilot runs a
+    nested bootstrap of 400 resamples in each).
     baseline, target : the paper's headline comparison (Fig. 5)."""
 
     alpha: float = 0.05
     power: float = 0.8
-    n_simulations: int = 4000
+    n_simulations: int = 400
     baseline: str = "markov"
     target: str = "swap"
 
@@ -189,28 +188,37 @@ def _paper_sds(policies, paper_se: dict | None) -> dict | None:
 
 def power_table(physical_log: pd.DataFrame | None, rng: np.random.Generator, *, physical_label: str = "physical logs",
                 t_pick_s: float = 12.0, settings: PowerSettings = POWER, all_policies: bool = True,
-                source: str = "auto", paper_se: dict | None = None) -> pd.DataFrame:
-    """Heaps per policy needed to detect an MPPH effect with a two-sided
-    two-sample t-test, means and SDs from **one** source:
+                source: str = "auto", paper_se: dict | None = None, simulated: bool | None = None) -> pd.DataFrame:
+    """How many heaps per policy does a lab need? The heaps per policy at
+    which an MPPH comparison with Markov (the headline, ``settings.baseline``
+    vs ``settings.target``, first; with ``all_policies`` every other Fig. 5
+    policy after it) reaches ``settings.power``, from one source:
 
+    - ``"logs"`` (a **pilot**: the physical CSVs a lab supplies, e.g. 5-10
+      heaps per policy in ``data/physical/``): by **bootstrap**, no normal
+      theory (:func:`sfo_repro.stats.bootstrap_heaps_needed`): experiments of
+      n heaps per policy are drawn with replacement from the pilot's heaps,
+      and one succeeds when the claims' 95 % percentile-bootstrap interval of
+      the MPPH difference excludes 0 on the pilot's side (the direction
+      verdict "reproduced"). The per-heap MPPH of bin picking is far from
+      normal (many heaps of a weak policy pick nothing), which is why the
+      pilot's own heaps are resampled. On the shipped SIMULATED example
+      (``simulated``; None: decided from the ``source`` column) the rows are
+      a **demonstration** of the method, labelled so in ``source``: our
+      simulator's effect, not a recommendation for a lab;
     - ``"paper"``: Fig. 5's means with its standard errors as SDs (SD = SE x
       sqrt(10)), from ``paper_se`` ({policy: SE}) or values.json's
-      ``fig5_mpph_se``: how many heaps a lab needs to see the paper's effect.
-      The paper draws those error bars but prints no value for them, so
-      values.json has none until someone reads them off the figure;
-    - ``"logs"``: the per-trial MPPH means and sample SDs (ddof = 1) of
-      ``physical_log``: how many heaps the effect *in these logs* needs
-      (with the shipped SIMULATED example, our simulator's effect);
+      ``fig5_mpph_se`` (the paper prints none): the paper has no per-heap
+      data to resample, so this is the normal-theory t-test answer
+      (statsmodels ``TTestIndPower``), checked by simulating normal draws;
     - ``"auto"``: ``"paper"`` when the SEs are available, else ``"logs"``.
 
-    The paper's means are shown beside (``paper_mean_*``) but never mixed
-    with the logs' SDs. The first row is the headline (``settings.baseline``
-    vs ``settings.target``: Markov vs swap); with ``all_policies`` every
-    other Fig. 5 policy follows. ``heaps_per_policy`` from statsmodels
-    ``TTestIndPower`` (Cohen's d with the pooled SD); the simulated power at
-    n should reach the target and at n - 1 fall short of it (up to
-    Monte-Carlo error).
+    ``simulated_power_at_n`` / ``_at_n_minus_1``: the power at the answer
+    and one heap fewer (bootstrap for logs, normal simulation for the
+    paper), from ``n_simulations`` experiments.
     """
+    from sfo_repro.stats import bootstrap_heaps_needed
+
     if source not in POWER_SOURCES:
         raise UserInputError(f"source must be one of {', '.join(POWER_SOURCES)}, got {source!r}")
     rng = as_generator(rng)
@@ -220,6 +228,7 @@ def power_table(physical_log: pd.DataFrame | None, rng: np.random.Generator, *, 
     paper_sds = _paper_sds(wanted, paper_se)
     if source == "auto":
         source = "paper" if paper_sds is not None else "logs"
+    samples = None
     if source == "paper":
         if paper_sds is None:
             raise UserInputError("the paper's Fig. 5 standard errors are not available (values.json has no "
@@ -228,15 +237,26 @@ def power_table(physical_log: pd.DataFrame | None, rng: np.random.Generator, *, 
         means = {p: float(fig5[p]["mpph"]) for p in wanted}
         sds, counts = paper_sds, {p: n_paper for p in wanted}
         label = f"the paper's Fig. 5: means and SE x sqrt({n_paper}) as SD"
+        method = ("two-sided two-sample Student t-test, equal heaps per policy (statsmodels TTestIndPower); "
+                  "checked by simulating normal per-heap MPPH with these means and SDs")
     else:
         if physical_log is None or not len(physical_log):
-            raise UserInputError("source 'logs' needs physical logs")
+            raise UserInputError("source 'logs' needs physical logs (a pilot: your CSVs in data/physical/)")
+        if simulated is None:
+            from sfo_repro.report.claims import _is_simulated_example
+
+            simulated = _is_simulated_example(physical_log)
         trials = per_trial_table(physical_log.assign(env="physical"), t_pick_s)
         g = trials.groupby("policy")["mpph"]
         means = g.mean().to_dict()
         sds = g.agg(lambda x: float(x.std(ddof=1))).to_dict()
         counts = g.size().to_dict()
-        label = f"{physical_label}: per-trial MPPH means and sample SDs (ddof=1)"
+        samples = {p: v.to_numpy(np.float64) for p, v in g}
+        label = (f"DEMONSTRATION on {physical_label}: our simulator's effect, not a lab's pilot; run it on your own "
+                 "pilot CSVs" if simulated else f"pilot: {physical_label}")
+        method = (f"bootstrap from the pilot's heaps (sfo_repro.stats.bootstrap_heaps_needed): {settings.n_simulations} "
+                  "experiments of n heaps per policy drawn with replacement, each a success when its 95 % "
+                  "percentile-bootstrap interval of the MPPH difference excludes 0 on the pilot's side")
     if settings.baseline not in sds or not np.isfinite(sds[settings.baseline]):
         raise UserInputError(f"the physical logs need >= 2 trials of '{settings.baseline}' to estimate its SD")
     rows = []
@@ -249,6 +269,11 @@ def power_table(physical_log: pd.DataFrame | None, rng: np.random.Generator, *, 
         sa, sb = float(sds[settings.baseline]), float(sds[policy])
         if ma == mb or not (sa > 0 or sb > 0):
             n, at_n, below, d = None, float("nan"), float("nan"), float("nan")
+        elif samples is not None:
+            d = effect_size(ma, mb, sa, sb)
+            n, at_n, below = bootstrap_heaps_needed(samples[settings.baseline], samples[policy], rng.spawn(1)[0],
+                                                    power=settings.power, level=1.0 - settings.alpha,
+                                                    n_experiments=settings.n_simulations)
         else:
             d = effect_size(ma, mb, sa, sb)
             n = _heaps_needed(ma, mb, sa, sb, settings)
@@ -262,7 +287,6 @@ def power_table(physical_log: pd.DataFrame | None, rng: np.random.Generator, *, 
             paper_mean_baseline=float(fig5[settings.baseline]["mpph"]), paper_mean_policy=float(fig5[policy]["mpph"]),
             cohens_d=d, alpha=settings.alpha, target_power=settings.power, heaps_per_policy=n,
             simulated_power_at_n=at_n, simulated_power_at_n_minus_1=below, n_simulations=settings.n_simulations,
-            method=("two-sided two-sample Student t-test, equal heaps per policy (statsmodels TTestIndPower); "
-                    "checked by simulating normal per-heap MPPH with these means and SDs"),
+            method=method,
         ))
     return pd.DataFrame(rows, columns=list(POWER_COLUMNS))
