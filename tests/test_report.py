@@ -902,3 +902,54 @@ def test_msl_difference_hand_computed():
     assert est == -1.0 and share == 1.0 and lo <= -1.0 <= hi
     assert tables.bootstrap_pooled_difference(a[[0, 0]], b, 0.5, rng(0), paired=True, n_resamples=200)[1:3] == (
         -0.5, -0.5)
+
+
+# ---------------------------------------------------------------- the committed artefacts agree with themselves
+
+FIGS = Path(__file__).resolve().parents[1] / "paper_figures"
+
+
+def _committed_claims() -> pd.DataFrame:
+    t = pd.read_csv(FIGS / "claims.csv", keep_default_na=False, na_values=[""])
+    if "paper_se" not in t.columns:  # written before the verdicts carried their inputs
+        pytest.skip("paper_figures/claims.csv predates the recomputable schema: regenerate it (make reproduce)")
+    return t
+
+
+def test_committed_claims_verdicts_follow_from_their_rows():
+    t = _committed_claims()
+    for col in ("ours", "ci_low", "ci_high", "paper_value", "sign", "threshold", "n", "n_paper"):
+        t[col] = pd.to_numeric(t[col], errors="coerce")
+    bad = [(r["id"], (r["direction"], r["magnitude"]), recheck(r)) for _, r in t.iterrows()
+           if recheck(r) != (r["direction"], r["magnitude"])]
+    assert not bad
+
+
+def test_committed_robustness_and_p_values_are_one_number_each():
+    t = _committed_claims().set_index("id")
+    wide = pd.read_csv(FIGS / "sensitivity.csv", keep_default_na=False).set_index("id")
+    for cid in wide.index:
+        robust = "yes" if str(wide.at[cid, "robust"]) == "True" else "no"
+        assert (t.at[cid, "robust"], str(t.at[cid, "flips_under"])) == (robust, str(wide.at[cid, "flips_under"])), cid
+    sig = pd.read_csv(FIGS / "significance.csv")
+    for metric in ("sfr", "mpph"):
+        for r in sig.itertuples(index=False):
+            cid = f"II-{r.env}-{metric}-{r.policy}" if r.design == "paired" else f"VII-{metric}-{r.policy}"
+            if cid in t.index:
+                mine, theirs = float(t.at[cid, "p_holm"]), float(getattr(r, f"p_{metric}_holm"))
+                assert mine == theirs or (math.isnan(mine) and math.isnan(theirs)), cid
+                assert float(t.at[cid, "ci_low"]) == float(getattr(r, f"{metric}_diff_low")), cid
+
+
+def test_committed_manifest_names_each_artefacts_commit():
+    import json
+
+    manifest = json.loads((FIGS / "MANIFEST.json").read_text())
+    if "artefact_commits" not in manifest:
+        pytest.skip("paper_figures/MANIFEST.json predates per-artefact commits: regenerate it (make reproduce)")
+    for a in manifest["artefacts"]:
+        if a["path"].startswith("notebooks/"):
+            continue
+        assert a["git"]["commit"] and a["git"]["dirty"] is False, a["path"]
+    assert set(manifest["artefact_commits"]) == {a["git"]["commit"] for a in manifest["artefacts"]
+                                                 if a["git"]["commit"]}
