@@ -18,7 +18,52 @@ def test_conclusion_numbers_match_fig5():
     assert (fig5("markov")["msl"], fig5("swap")["msl"]) == (4.0, 2.0)
 
 
-def test_table_lookups():
-    assert table_ii("egad", "markov") == {"sfr": 0.74, "msl": 20.0, "mpph": 711, "posp": 0.86}
-    assert table_iii(0.03)["mpph"] == 560
+TITLES = {"SFO Objects: Gripper Type Failures Only": "type", "SFO Objects: Gripper Placement Failures Only": "placement",
+          "SFO Objects: Both Failure Types": "both", "EGAD Object Tests": "egad", "Circle Sensitivity Experiments": "radius"}
+
+
+def _latex_tables() -> dict:
+    """{block: {row label: ([sfr, msl, mpph, posp], [bold flags])}} from the
+    verbatim LaTeX rows in tests/data/paper_tables.tex (not from values.json)."""
+    import re
+    from pathlib import Path
+
+    blocks, current = {}, None
+    for line in (Path(__file__).parent / "data" / "paper_tables.tex").read_text().splitlines():
+        title = re.search(r"\\multicolumn\{5\}\{c\}\{\\textbf\{(.+?)\}\}", line)
+        if title:
+            current = blocks.setdefault(TITLES[title.group(1)], {})
+            continue
+        cells = [c.strip() for c in line.replace("\\\\", "").split("&")]
+        if current is None or len(cells) != 5 or cells[0].startswith("\\textbf"):
+            continue
+        bold = [c.startswith("\\textbf") for c in cells[1:]]
+        values = [float(re.sub(r"\\textbf\{(.+)\}", r"\1", c)) for c in cells[1:]]
+        current[cells[0].lower()] = (values, bold)
+    return blocks
+
+
+def test_values_json_equals_the_latex_source_cell_by_cell():
+    blocks = _latex_tables()
+    assert set(blocks) == {"type", "placement", "both", "egad", "radius"}
+    for env in ("type", "placement", "both", "egad"):
+        assert set(blocks[env]) == set(paper_values()["table_ii"][env])
+        for policy, (values, _) in blocks[env].items():
+            assert list(table_ii(env, policy).values()) == values, (env, policy)
+    for radius, (values, _) in blocks["radius"].items():
+        assert list(table_iii(float(radius)).values()) == values, radius
     assert len(paper_values()["table_ii"]) == 4
+
+
+def test_the_papers_bold_marks_the_best_value_of_each_column():
+    # the paper bolds the best policy per column (SFR, MSL lowest; MPPH highest; POSP highest): a
+    # transcription that swapped two cells would move the best away from the bold one
+    better = (-1, -1, 1, 1)
+    for env in ("type", "placement", "both", "egad"):
+        rows = _latex_tables()[env]
+        for j, sign in enumerate(better):
+            best = max(sign * table_ii(env, p)[k] for p in rows for k in [("sfr", "msl", "mpph", "posp")[j]])
+            for policy, (_, bold) in rows.items():
+                is_best = sign * list(table_ii(env, policy).values())[j] == best
+                if bold[j]:
+                    assert is_best, (env, policy, j)
