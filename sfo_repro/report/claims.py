@@ -813,6 +813,23 @@ def verdict_counts(table: pd.DataFrame) -> pd.DataFrame:
 ROBUSTNESS_COLUMNS = ("robust", "flips_under")
 
 
+def robustness(table: pd.DataFrame) -> pd.DataFrame:
+    """Per claim of a sensitivity long table (notebook 08's
+    ``sensitivity_long.csv``, :func:`sfo_repro.report.sensitivity.sensitivity_table`):
+    the default's direction verdict, ``robust`` (the same verdict under
+    every variant) and ``flips_under`` (the variants whose verdict differs,
+    with the verdict they give). Owned here, beside :func:`with_robustness`,
+    so that ``claims.csv`` and ``sensitivity.csv`` state one robustness."""
+    out = []
+    for cid, g in table.groupby("id", sort=False):
+        base = g.loc[g["variant"] == "default", "direction"]
+        default = base.iloc[0] if len(base) else None
+        flips = [f"{v} ({d})" for v, d in zip(g["variant"], g["direction"]) if v != "default" and d != default]
+        out.append({"id": cid, "claim": g["claim"].iloc[0], "default": default, "robust": not flips,
+                    "flips_under": "; ".join(flips)})
+    return pd.DataFrame(out, columns=["id", "claim", "default", "robust", "flips_under"])
+
+
 def with_robustness(table: pd.DataFrame, sensitivity_long: pd.DataFrame | None) -> pd.DataFrame:
     """``table`` with the sensitivity study's ``robust`` (yes / no, or "not
     studied" for claims outside it: the radius, physical and perception
@@ -821,8 +838,6 @@ def with_robustness(table: pd.DataFrame, sensitivity_long: pd.DataFrame | None) 
     change the direction verdict) columns, from notebook 08's long table
     (:func:`sfo_repro.report.sensitivity.robustness`), never a second run of
     the study: ``sensitivity.csv`` and ``claims.csv`` say the same."""
-    from sfo_repro.report.sensitivity import robustness
-
     out = table.copy()
     if sensitivity_long is None:
         out["robust"], out["flips_under"] = "not studied (sensitivity_long.csv not computed)", ""

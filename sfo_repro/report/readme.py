@@ -47,8 +47,7 @@ def _interval(row) -> str:
 
 def results_block(claims: pd.DataFrame, sensitivity_long: pd.DataFrame | None) -> str:
     """The generated part of the README's results section (markdown)."""
-    from sfo_repro.report.claims import verdict_counts
-    from sfo_repro.report.sensitivity import robustness
+    from sfo_repro.report.claims import robustness, verdict_counts
 
     t = claims.copy()
     lines = [BEGIN, "", "| direction | magnitude | claims |", "|---|---|---|"]

@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from sfo_repro.report.claims import robustness  # one owner: claims.csv and sensitivity.csv state one robustness
 from sfo_repro.rng import as_generator
 from sfo_repro.stats import SETTINGS as STATS_SETTINGS
 
@@ -83,20 +84,6 @@ def sensitivity_table(logs: dict[str, pd.DataFrame], rng: np.random.Generator, *
         for r in simulation_claims(log, rng.spawn(1)[0], n_resamples=n_resamples, n_permutations=100):
             rows.append({**{k: r.get(k) for k in COLUMNS if k in r}, "variant": name, "n_trials": n})
     return pd.DataFrame(rows, columns=list(COLUMNS))
-
-
-def robustness(table: pd.DataFrame) -> pd.DataFrame:
-    """Per claim: the default's direction verdict, ``robust`` (the same
-    verdict under every variant) and ``flips_under`` (the variants whose
-    verdict differs, with the verdict they give)."""
-    out = []
-    for cid, g in table.groupby("id", sort=False):
-        base = g.loc[g["variant"] == "default", "direction"]
-        default = base.iloc[0] if len(base) else None
-        flips = [f"{v} ({d})" for v, d in zip(g["variant"], g["direction"]) if v != "default" and d != default]
-        out.append({"id": cid, "claim": g["claim"].iloc[0], "default": default, "robust": not flips,
-                    "flips_under": "; ".join(flips)})
-    return pd.DataFrame(out, columns=["id", "claim", "default", "robust", "flips_under"])
 
 
 def wide_table(table: pd.DataFrame) -> pd.DataFrame:
