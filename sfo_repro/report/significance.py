@@ -134,12 +134,13 @@ def significance_table(sim_log: pd.DataFrame | None, physical_log: pd.DataFrame 
     for metric in ("mpph", "sfr"):
         sel = tests[tests["metric"] == metric].set_index("i")
         table[f"p_{metric}_holm"] = sel["p_holm"].reindex(range(len(table))).to_numpy()
-    families = tests.groupby("i")["family"].agg(lambda f: "; ".join(sorted({x for x in f if x})) or
-                                                "no Holm family (simulated example data: not testable)")
+    families = tests.groupby("i")["family"].agg(
+        lambda f: "; ".join(f"{x} (statsmodels method='holm')" for x in sorted({x for x in f if x}))
+        or "no Holm adjustment (simulated example data: not testable)")
     table["method"] = [
         f"95 % percentile bootstrap over whole trials ({'paired by heap' if d == 'paired' else 'each policy resampled independently'}), "
         f"{n_resamples} resamples; two-sided permutation test ({'paired label swaps' if d == 'paired' else 'label shuffles'}), "
-        f"{n_permutations} permutations; {families[i]} (statsmodels method='holm')"
+        f"{n_permutations} permutations; {families[i]}"
         for i, d in enumerate(table["design"])]
     return table[list(SIGNIFICANCE_COLUMNS)]
 
