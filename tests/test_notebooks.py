@@ -69,9 +69,17 @@ def test_claims_have_a_verdict_each(quick_run):
     out, _ = quick_run
     c = pd.read_csv(out / "claims.csv")
     assert list(c.columns) == list(claims.CLAIM_COLUMNS) + list(claims.ROBUSTNESS_COLUMNS)
-    assert set(c["robust"]) <= {"yes", "no", "not studied"}
+    assert set(c["robust"]) <= {"yes", "no", "not studied"}, set(c["robust"])
     assert (c.loc[c["id"].str.startswith("II-"), "robust"] != "not studied").all()
     assert set(c["direction"]) | set(c["magnitude"]) <= set(claims.ALL_VERDICTS)
+    from verdicts import recheck
+
+    for _, r in c.iterrows():  # each verdict follows from its own row
+        assert recheck(r) == (r["direction"], r["magnitude"]), r["id"]
+    # the robustness column is notebook 08's, and the p-values are notebook 05's
+    wide = pd.read_csv(out / "sensitivity.csv").set_index("id")
+    for cid in wide.index:
+        assert c.set_index("id").at[cid, "robust"] == ("yes" if wide.at[cid, "robust"] else "no"), cid
     assert len(c) >= 24 + 3 + 8 + 2 + 2 + 3 + 12 + 2 + 1 + 3
     assert "| claim |" in (out / "claims.md").read_text()
     perc = c[c["id"].str.endswith("posp-deficit-estimated")]

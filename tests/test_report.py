@@ -16,6 +16,7 @@ from sfo_repro.metrics import compute_metrics, per_trial_table
 from sfo_repro.paths import physical_dir
 from sfo_repro.report import claims, notebook_parameters, physical, significance, tables
 from sfo_repro.stats import heaps_needed, holm
+from verdicts import Z, recheck
 
 DT = 1.6  # seconds per simulated attempt in the hand-built logs
 
@@ -262,9 +263,6 @@ def test_verdict_rule(rule, interval, kw, expected):
     assert claims.verdict(rule, *interval, **kw) == expected
 
 
-Z = sps.norm.ppf(0.975)
-
-
 @pytest.mark.parametrize("est, interval, paper_value, kw, expected", [
     # a wide interval that contains the paper's value no longer reproduces it: half-width 145 > 107 / 2
     (150.0, (10.0, 300.0), 107.0, dict(n_ours=10, n_paper=10), "inconclusive"),
@@ -311,52 +309,6 @@ def test_magnitude_factor_is_stated_once_and_effect_ratio_hand_computed():
     assert (ratio, lo, hi) == (pytest.approx(484 / 65), pytest.approx(442.6 / 65), pytest.approx(525.7 / 65))
     ratio, lo, hi = claims.effect_ratio(-4.134, -4.521, -3.757, -0.962)
     assert lo == pytest.approx(3.757 / 0.962) and hi == pytest.approx(4.521 / 0.962) and lo < ratio < hi
-
-
-def recheck(row) -> tuple[str, str]:
-    """The (direction, magnitude) verdicts of one claims row recomputed from
-    the row's own columns, written out here again on purpose (not calling
-    sfo_repro.report.claims), so that a rule and its implementation that drift
-    apart fail a test."""
-    rule, lo, hi, est, pv = row["rule"], row["ci_low"], row["ci_high"], row["ours"], row["paper_value"]
-    fixed = ("not testable (simulated example data)", "not testable (no deficit under oracle perception)")
-    if row["direction"] in fixed:
-        direction = row["direction"]
-    elif rule == "estimate":
-        direction = "not applicable"
-    elif math.isnan(lo) or math.isnan(hi):
-        direction = "not estimable"
-    else:
-        if rule in ("beats", "best"):
-            a, b = (lo, hi) if row["sign"] > 0 else (-hi, -lo)
-            t = 0.0
-        elif rule == "at_least":
-            a, b, t = lo, hi, -row["threshold"]
-        elif rule == "above":
-            a, b, t = lo, hi, row["threshold"]
-        else:  # below
-            a, b, t = -hi, -lo, -row["threshold"]
-        direction = "reproduced" if a > t else "not reproduced" if b < t else "inconclusive"
-    if row["magnitude"] in fixed:
-        return direction, row["magnitude"]
-    printed = row["paper_source"] == "printed"
-    if rule in ("above", "below") or not printed and rule != "estimate" or not np.isfinite(pv) or \
-            (rule != "at_least" and pv == 0):
-        return direction, "not applicable"
-    if math.isnan(est) or math.isnan(lo) or math.isnan(hi):
-        return direction, "not estimable"
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return direction, "inconclusive"
-    se = (hi - lo) / (2 * Z)
-    se_p = se * math.sqrt(row["n"] / row["n_paper"])
-    if abs(est - pv) > Z * math.sqrt(se ** 2 + se_p ** 2):
-        return direction, "not reproduced"
-    half = (hi - lo) / 2
-    if rule == "at_least":
-        ok = half <= claims.SETTINGS.posp_margin
-    else:
-        ok = (lo > 0 if pv > 0 else hi < 0) and half <= abs(pv) / 2
-    return direction, "reproduced" if ok else "inconclusive"
 
 
 def test_claims_on_constructed_logs():
