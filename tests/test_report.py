@@ -905,3 +905,16 @@ def test_committed_manifest_names_each_artefacts_commit():
         assert a["git"]["commit"] and a["git"]["dirty"] is False, a["path"]
     assert set(manifest["artefact_commits"]) == {a["git"]["commit"] for a in manifest["artefacts"]
                                                  if a["git"]["commit"]}
+
+
+def test_radius_msl_claim_like_for_like_with_the_papers_rows():
+    # runs of 4, 3, 2, 2 failures at the four radii (every heap the same): MSLs 4, 3, 2, 2 -> Spearman -0.949
+    rows = []
+    for r, k in zip((0.005, 0.015, 0.030, 0.045), (4, 3, 2, 2)):
+        rows.append(hand_log({"circle": ["0" * k + "1" * 12] * 5}, env="placement", n_objects=12, radius=r))
+    log = pd.concat(rows, ignore_index=True)
+    (row,) = claims.radius_msl_claims(log, rng(0), n_resamples=200)
+    assert row["ours"] == pytest.approx(sps.spearmanr([1, 2, 3, 4], [4, 3, 2, 2])[0])
+    assert row["paper_value"] == pytest.approx(sps.spearmanr([1, 2, 3, 4], [3, 3, 2, 2])[0])  # -0.894, derived
+    assert row["ci_low"] == row["ci_high"] == row["ours"] and row["direction"] == "reproduced"
+    assert row["magnitude"] == "not applicable" and row["paper_source"].startswith("derived")

@@ -562,6 +562,24 @@ def radius_claims(correlation: pd.DataFrame, settings: ClaimSettings = SETTINGS)
     return rows
 
 
+def radius_msl_claims(radius_log: pd.DataFrame, rng: np.random.Generator, *,
+                      n_resamples: int = STATS_SETTINGS.n_resamples, settings: ClaimSettings = SETTINGS) -> list[dict]:
+    """Table III's MSL (3, 3, 2, 2 over the radii): the radius correlates
+    negatively with MSL, ``III-radius-msl``, from
+    :func:`sfo_repro.report.tables.radius_msl_correlation` (the paper's -0.894
+    is derived from its rows: magnitude not applicable, as for the other
+    radius claims)."""
+    from sfo_repro.report.tables import radius_msl_correlation
+
+    r = radius_msl_correlation(radius_log, rng, n_resamples=n_resamples, level=settings.level)
+    return [_row("III-radius-msl", "radius correlates negatively with MSL", r["paper_value"], r["estimate"],
+                 r["ci_low"], r["ci_high"], ("beats", -1), "beats",
+                 f"Spearman correlation of the radius with the {r['n']} radius MSLs (pooled medians, as the paper's)",
+                 "simulation, placement env, circle; percentile, trials resampled within each radius",
+                 valid_share=r["valid_share"], magnitude=NOT_APPLICABLE, n=r["n"], paper_source=DERIVED_CORRELATION,
+                 settings=settings)]
+
+
 def _is_simulated_example(physical_log: pd.DataFrame) -> bool:
     from sfo_repro.report.physical import EXAMPLE_NAME
 
@@ -758,7 +776,7 @@ def build_claims(sim_log: pd.DataFrame | None, correlation: pd.DataFrame | None,
                  n_resamples: int = STATS_SETTINGS.n_resamples, n_permutations: int | None = None,
                  settings: ClaimSettings = SETTINGS, perception_log: pd.DataFrame | None = None,
                  physical_simulated: bool | None = None, significance: pd.DataFrame | None = None,
-                 plain_log: pd.DataFrame | None = None) -> pd.DataFrame:
+                 plain_log: pd.DataFrame | None = None, radius_log: pd.DataFrame | None = None) -> pd.DataFrame:
     """Every claim with its verdicts: :data:`CLAIM_COLUMNS`.
 
     sim_log : Table II runs (4 envs x markov, cluster, circle, swap).
@@ -772,6 +790,7 @@ def build_claims(sim_log: pd.DataFrame | None, correlation: pd.DataFrame | None,
         of the same runs and logs (notebook 05's ``significance.csv``): the SFR
         and MPPH differences, intervals and p-values are read from it.
     plain_log : Markov's runs in the ``plain`` environment (:func:`dexnet_claims`).
+    radius_log : Table III's runs (:func:`radius_msl_claims`: the MSL column).
     n_permutations : per claim p-value (None: ``n_resamples``).
 
     ``p_holm`` is Holm's adjustment within each question (:func:`apply_holm`,
@@ -781,6 +800,7 @@ def build_claims(sim_log: pd.DataFrame | None, correlation: pd.DataFrame | None,
     g_sim, g_phys = rng.spawn(2)
     g_perc = rng.spawn(1)[0]
     g_plain = rng.spawn(1)[0]
+    g_radius = rng.spawn(1)[0]
     n_perm = n_resamples if n_permutations is None else n_permutations
     rows = []
     if sim_log is not None:
@@ -790,6 +810,8 @@ def build_claims(sim_log: pd.DataFrame | None, correlation: pd.DataFrame | None,
         rows += dexnet_claims(plain_log, g_plain, n_resamples=n_resamples, settings=settings)
     if correlation is not None:
         rows += radius_claims(correlation, settings=settings)
+    if radius_log is not None:
+        rows += radius_msl_claims(radius_log, g_radius, n_resamples=n_resamples, settings=settings)
     if physical_log is not None:
         rows += physical_claims(physical_log, g_phys, data_label=physical_label, t_pick_s=t_pick_s,
                                 n_resamples=n_resamples, n_permutations=n_perm, settings=settings,

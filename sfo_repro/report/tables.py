@@ -479,6 +479,50 @@ def _correlation(x: np.ndarray, y: np.ndarray, method: str) -> np.ndarray:
     return _rowwise_pearson(np.asarray(x, np.float64), np.asarray(y, np.float64))
 
 
+def radius_msl_correlation(log: pd.DataFrame, rng: np.random.Generator, *,
+                           n_resamples: int = STATS_SETTINGS.n_resamples, level: float = SETTINGS.level) -> dict:
+    """Spearman correlation of the circle radius with the radii's MSLs (the
+    pooled median failure-run length per radius, as Table III's MSL column),
+    like for like with the same correlation of the paper's printed rows
+    (3, 3, 2, 2: -0.894, derived, the paper prints none). The interval
+    resamples trials within each radius and recomputes each radius's pooled
+    median; a resample whose MSLs are all equal (or one without runs) has no
+    correlation (``valid_share``). Returns estimate, ci_low, ci_high,
+    valid_share, n (radii), paper_value."""
+    rng = as_generator(rng)
+    if "radius" not in log:
+        raise UserInputError("the log has no 'radius' column")
+    radii = sorted(float(r) for r in log["radius"].unique())
+    hists = []
+    for r in radii:
+        sub = log[log["radius"] == r]
+        trials = per_trial_table(sub)
+        keys = trials[["source", "env", "policy", "trial"]].copy()
+        for k in ("source", "env"):
+            keys[k] = keys[k].fillna("").astype(str)
+        hists.append(failure_run_histograms(sub).reindex(pd.MultiIndex.from_frame(keys)).fillna(0).to_numpy(np.int64))
+    width = max(h.shape[1] for h in hists)
+    hists = [np.pad(h, ((0, 0), (0, width - h.shape[1]))) for h in hists]
+    x = np.array(radii)
+    point = np.array([histogram_quantile(h.sum(axis=0), 0.5) for h in hists])
+    est = float(_correlation(x, point, "spearman")) if len(x) > 2 and np.isfinite(point).all() else float("nan")
+    out = np.empty(n_resamples)
+    pos = 0
+    for size in resample_chunks(n_resamples, width * sum(len(h) for h in hists)):
+        meds = np.stack([histogram_quantile(h[rng.integers(0, len(h), size=(size, len(h)))].sum(axis=1), 0.5)
+                         for h in hists], axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[pos:pos + size] = _correlation(np.broadcast_to(x, meds.shape), meds, "spearman")
+        pos += size
+    out[~np.isfinite(out)] = np.nan
+    low, high, n_valid = percentile_interval(out, level)
+    printed = paper.paper_values()["table_iii"]
+    cols = paper.paper_values()["table_ii_columns"]
+    pv = float(_correlation(np.array([float(k) for k in printed]),
+                            np.array([printed[k][cols.index("msl")] for k in printed], np.float64), "spearman"))
+    return dict(estimate=est, ci_low=low, ci_high=high, valid_share=n_valid / n_resamples, n=len(x), paper_value=pv)
+
+
 def _sign(low: float, high: float) -> str:
     if low > 0:
         return "positive"
