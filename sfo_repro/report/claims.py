@@ -30,7 +30,8 @@ fixed before looking at the data:
 
 MSL is a pooled median of failure-run lengths, not a mean of per-trial
 values: its differences (Table II, wherever the paper's MSL is below
-Markov's; Fig. 5's swap) resample trials and pool their runs
+Markov's; Fig. 5's swap) and Table III's radius correlation
+(:func:`radius_msl_claims`) resample trials and pool their runs
 (:func:`sfo_repro.report.tables.bootstrap_pooled_difference`). Dex-Net 4.0's
 95 % on standard objects (:func:`dexnet_claims`) is an ``above`` bound on
 our Markov's fresh-state success in the ``plain`` environment.
