@@ -882,7 +882,9 @@ def test_committed_robustness_and_p_values_are_one_number_each():
     wide = pd.read_csv(FIGS / "sensitivity.csv", keep_default_na=False).set_index("id")
     for cid in wide.index:
         robust = "yes" if str(wide.at[cid, "robust"]) == "True" else "no"
-        assert (t.at[cid, "robust"], str(t.at[cid, "flips_under"])) == (robust, str(wide.at[cid, "flips_under"])), cid
+        flips = t.at[cid, "flips_under"]
+        flips = "" if isinstance(flips, float) and math.isnan(flips) else str(flips)
+        assert (t.at[cid, "robust"], flips) == (robust, str(wide.at[cid, "flips_under"])), cid
     sig = pd.read_csv(FIGS / "significance.csv")
     for metric in ("sfr", "mpph"):
         for r in sig.itertuples(index=False):
@@ -890,7 +892,8 @@ def test_committed_robustness_and_p_values_are_one_number_each():
             if cid in t.index:
                 mine, theirs = float(t.at[cid, "p_holm"]), float(getattr(r, f"p_{metric}_holm"))
                 assert mine == theirs or (math.isnan(mine) and math.isnan(theirs)), cid
-                assert float(t.at[cid, "ci_low"]) == float(getattr(r, f"{metric}_diff_low")), cid
+                mine, theirs = float(t.at[cid, "ci_low"]), float(getattr(r, f"{metric}_diff_low"))
+                assert mine == theirs or (math.isnan(mine) and math.isnan(theirs)), cid
 
 
 def test_committed_manifest_names_each_artefacts_commit():
