@@ -307,7 +307,7 @@ def time_bootstrap(settings: BenchSettings) -> dict:
 
 def run_bench(settings: BenchSettings = BenchSettings(), *, progress: bool = True) -> dict:
     """Run every measurement of :class:`BenchSettings`; returns a JSON-safe dict."""
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     from sfo_repro.environments import get_env
     from sfo_repro.errors import UserInputError

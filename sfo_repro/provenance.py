@@ -156,6 +156,24 @@ class Param:
             raise UserInputError(f"parameter {self.name!r}: must be <= {self.maximum}, got {value!r}")
 
 
+class Saved(list):
+    """The files one artefact was written to (absolute ``Path`` s, a list).
+
+    A notebook shows it by the files' names, never by a path of the machine
+    that ran it, and a saved figure as its PNG, inline: the cell that saves a
+    figure is where the reader sees it, pixel for pixel the committed file."""
+
+    def __repr__(self) -> str:
+        return "saved: " + ", ".join(Path(p).name for p in self)
+
+    def _repr_pretty_(self, printer, cycle) -> None:
+        printer.text(repr(self))
+
+    def _repr_png_(self) -> bytes | None:
+        png = next((Path(p) for p in self if Path(p).suffix == ".png"), None)
+        return png.read_bytes() if png is not None and png.exists() else None
+
+
 @dataclass
 class Artefacts:
     """The context a notebook opens with its first library call: validated
@@ -178,12 +196,12 @@ class Artefacts:
             "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **portable_params(extra or {}),
         }
 
-    def _finish(self, stem: str, files: list[str], extra: dict | None) -> list[Path]:
+    def _finish(self, stem: str, files: list[str], extra: dict | None) -> Saved:
         atomic_write_text(self.out_dir / f"{stem}.provenance.json", json.dumps(self._provenance(stem, files, extra), indent=1, default=str) + "\n")
         self.written.extend(files)
-        return [self.out_dir / f for f in files]
+        return Saved(self.out_dir / f for f in files)
 
-    def save_table(self, df, stem: str, *, formats=("csv", "md", "tex"), extra: dict | None = None, float_format="%.3f") -> list[Path]:
+    def save_table(self, df, stem: str, *, formats=("csv", "md", "tex"), extra: dict | None = None, float_format="%.3f") -> Saved:
         """Write ``df`` as ``stem.csv`` / ``.md`` / ``.tex`` (+ provenance)."""
         files = []
         for fmt in formats:
@@ -199,8 +217,9 @@ class Artefacts:
             files.append(f"{stem}.{fmt}")
         return self._finish(stem, files, extra)
 
-    def save_figure(self, fig, stem: str, *, extra: dict | None = None) -> list[Path]:
-        """Write a matplotlib Figure as ``stem.png`` (150 dpi) and ``stem.pdf``."""
+    def save_figure(self, fig, stem: str, *, extra: dict | None = None) -> Saved:
+        """Write a matplotlib Figure as ``stem.png`` (150 dpi) and ``stem.pdf``; a
+        notebook displays the returned :class:`Saved` as the PNG."""
         files = []
         for fmt in ("png", "pdf"):
             path = self.out_dir / f"{stem}.{fmt}"
@@ -213,7 +232,7 @@ class Artefacts:
         plt.close(fig)
         return self._finish(stem, files, extra)
 
-    def save_json(self, obj, stem: str, *, extra: dict | None = None) -> list[Path]:
+    def save_json(self, obj, stem: str, *, extra: dict | None = None) -> Saved:
         atomic_write_text(self.out_dir / f"{stem}.json", json.dumps(obj, indent=1, default=str) + "\n")
         return self._finish(stem, [f"{stem}.json"], extra)
 

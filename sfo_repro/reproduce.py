@@ -11,6 +11,14 @@ numbering: the sensitivity study (08) and then the claims notebook (09) run
 last because they read the runs of the others (claims reads 07's perception
 runs and 08's variant runs through the shared cache).
 
+What a reader opens: each executed copy, and beside it an HTML rendering
+(``<out>/notebooks/<stem>.html``, nbconvert, figures embedded), readable
+without Jupyter. Both are portable: the ``out_dir`` papermill injects is
+relative to the repository when the output folder lies inside it, papermill's
+own record of the input and output paths is made relative too
+(:func:`portable_record`), and the kernels run with every progress bar off
+(:data:`sfo_repro.progress.ENV`), so no bar or warning lands in a notebook.
+
 Scales: the full scale is the paper's (500 trials per policy and environment,
 100 per radius; 100 per cell for the perception runs); ``quick`` is a smoke scale for CI that exercises every code
 path in minutes.
@@ -18,7 +26,9 @@ path in minutes.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,6 +121,8 @@ def manifest_entries(spec: NotebookSpec) -> dict[str, dict]:
     nb = f"notebooks/{spec.file}"
     out = {a: {"path": a, "notebook": nb, "title": spec.title} for a in spec.artefacts}
     out[nb] = {"path": nb, "notebook": nb, "title": f"executed copy of {spec.file}"}
+    html = f"notebooks/{spec.stem}.html"
+    out[html] = {"path": html, "notebook": nb, "title": f"HTML rendering of the executed {spec.file}"}
     return out
 
 
@@ -155,6 +167,60 @@ def _resolve_out(out_dir: Path | str) -> Path:
     return out if out.is_absolute() else (Path.cwd() / out)
 
 
+def out_dir_parameter(out: Path) -> str:
+    """The ``out_dir`` a notebook is given: relative to the repository when
+    ``out`` lies inside it (so the executed copy names no path of this
+    machine), else ``out`` as it is."""
+    try:
+        return Path(os.path.abspath(out)).relative_to(REPO_ROOT.resolve()).as_posix() or "."
+    except ValueError:
+        return str(out)
+
+
+def portable_record(executed: Path) -> None:
+    """Rewrite papermill's record in an executed notebook (``metadata.papermill``:
+    ``input_path``, ``output_path``) with paths relative to the repository."""
+    import nbformat
+
+    from sfo_repro.provenance import portable_params
+
+    nb = nbformat.read(str(executed), as_version=4)
+    record = nb.metadata.get("papermill")
+    if not record:
+        return
+    for key in ("input_path", "output_path"):
+        if isinstance(record.get(key), str):
+            record[key] = portable_params({key: record[key]})[key]
+    atomic_write_text(executed, nbformat.writes(nb) + "\n")
+
+
+def write_html(executed: Path) -> Path:
+    """An HTML rendering of an executed notebook beside it (nbconvert's lab
+    template; figures embedded as base64 PNGs, so the file stands alone)."""
+    from nbconvert import HTMLExporter
+
+    body, _ = HTMLExporter(template_name="lab").from_filename(str(executed))
+    html = executed.with_suffix(".html")
+    atomic_write_text(html, body)
+    return html
+
+
+@contextlib.contextmanager
+def _kernel_environment():
+    """Every progress bar off in the kernels started meanwhile (they inherit this process's environment)."""
+    from sfo_repro.progress import ENV
+
+    before = os.environ.get(ENV)
+    os.environ[ENV] = "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = before
+
+
 def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | None = None,
               progress: bool = True, cell_timeout: int | None = None, extra_params: dict | None = None) -> dict:
     """Execute the selected notebooks into ``out_dir``; returns the manifest.
@@ -173,19 +239,24 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
     manifest_path = out / "MANIFEST.json"
     entries, timings = _previous_entries(manifest_path, full=only is None)
     for spec in tqdm(specs, desc="notebooks", unit="nb", disable=not progress):
-        params = {"out_dir": str(out), **(spec.quick if quick else {}), **(extra_params or {})}
+        params = {"out_dir": out_dir_parameter(out), **(spec.quick if quick else {}), **(extra_params or {})}
         executed = out / "notebooks" / spec.file
         t0 = time.time()
         try:
-            pm.execute_notebook(
-                str(notebooks_dir() / spec.file), str(executed), parameters=params, kernel_name=KERNEL_NAME,
-                cwd=str(REPO_ROOT), progress_bar=False, log_output=False,
-                execution_timeout=cell_timeout or CELL_TIMEOUT_S,
-            )
+            with _kernel_environment():
+                pm.execute_notebook(
+                    str(notebooks_dir() / spec.file), str(executed), parameters=params, kernel_name=KERNEL_NAME,
+                    cwd=str(REPO_ROOT), progress_bar=False, log_output=False,
+                    execution_timeout=cell_timeout or CELL_TIMEOUT_S,
+                )
         except pm.PapermillExecutionError as exc:
             raise UserInputError(
                 f"notebook {spec.file} failed in cell {exc.exec_count}: {exc.ename}: {exc.evalue} "
                 f"(executed copy with the traceback: {executed})") from None
+        finally:
+            if executed.exists():
+                portable_record(executed)
+        write_html(executed)
         timings[spec.name] = round(time.time() - t0, 1)
         missing = [a for a in spec.artefacts if not (out / a).exists()]
         if missing:
@@ -194,6 +265,7 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
     if only is None:
         for stale in stale_executed_copies(out):
             stale.unlink()  # an executed copy of a notebook the map no longer has (e.g. one renumbered)
+            stale.with_suffix(".html").unlink(missing_ok=True)  # and its rendering
     from sfo_repro.provenance import git_commit, machine, package_versions
 
     manifest = {

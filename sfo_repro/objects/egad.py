@@ -172,7 +172,7 @@ def build_egad_set(progress: bool = False, path: Path = GENOMES_PATH) -> ObjectS
     records = data["objects"]
     it = enumerate(records)
     if progress:
-        from tqdm import tqdm
+        from sfo_repro.progress import tqdm
 
         it = tqdm(it, total=len(records), desc="egad from genomes", unit="obj", file=sys.stderr)
     return make_set("egad", [build_egad_object(i, r, gc, inputs, data["seed"]) for i, r in it])

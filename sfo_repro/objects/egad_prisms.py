@@ -193,7 +193,7 @@ def candidate_pool(progress: bool = False) -> dict[int, list[Candidate]]:
     index = 0
     bar = None
     if progress:
-        from tqdm import tqdm
+        from sfo_repro.progress import tqdm
 
         bar = tqdm(total=levels * EGAD.pool_per_level, desc="egad candidates", unit="cand", file=sys.stderr)
 
@@ -281,6 +281,6 @@ def build_egad_prisms_set(progress: bool = False, workers: int | None = None) ->
 def _progress(it, total, on):
     if not on:
         return it
-    from tqdm import tqdm
+    from sfo_repro.progress import tqdm
 
     return tqdm(it, total=total, desc="egad grasp difficulty", unit="cand", file=sys.stderr)

@@ -278,7 +278,7 @@ def run_search(out: Path, generations: int, seed: int = EGAD_SEED, progress: boo
         pool_ = mp.get_context("fork").Pool(workers)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from sfo_repro.progress import tqdm
 
         bar = tqdm(total=generations, initial=min(state["generation"], generations), desc="egad search",
                    unit="gen", file=sys.stderr)

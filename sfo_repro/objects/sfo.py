@@ -327,7 +327,7 @@ def build_sfo_set(limit: int | None = None, ids=None, progress: bool = False) ->
     if progress:
         import sys
 
-        from tqdm import tqdm
+        from sfo_repro.progress import tqdm
 
         it = tqdm(ids, desc="building sfo objects", unit="obj", file=sys.stderr)
     return make_set("sfo", [build_sfo_object(i) for i in it])

@@ -108,7 +108,7 @@ def segmentation_quality(envs: Sequence[str], n_heaps: int, *, seed: int = 0, af
     """Per heap view: ``env, heap, picks, n_objects, n_segments, iou_sum,
     n_over, n_under`` (module docstring), two views per heap (0 and
     ``after_picks`` objects picked). One process, about 1-3 s per heap."""
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     from sfo_repro.objects.sets import load_object_set
     from sfo_repro.perception import OraclePerception

@@ -93,7 +93,7 @@ def run_experiment(config: RunConfig, policies: Sequence[str], n_trials: int, ou
     generated). A heap file in ``out_dir`` or the cache that cannot be read
     is regenerated and rewritten.
     """
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     policies = tuple(dict.fromkeys(policies))
     for p in policies:

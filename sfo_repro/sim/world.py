@@ -63,7 +63,7 @@ from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
-from sfo_repro.sim._bullet import connect_direct, p
+from sfo_repro.sim._bullet import connect_direct, disconnect, p
 
 from sfo_repro.contact import perpendicular_basis, ring_offsets
 from sfo_repro.grippers import Gripper, ParallelJaw, SuctionGripper
@@ -673,7 +673,7 @@ def _matrix_to_quat(R: np.ndarray) -> list[float]:
 
 def _cleanup(client: int, tmp: str) -> None:
     try:
-        p.disconnect(physicsClientId=client)
+        disconnect(client)
     except p.error:
         pass
     shutil.rmtree(tmp, ignore_errors=True)

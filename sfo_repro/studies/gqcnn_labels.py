@@ -193,7 +193,7 @@ def collect(n_heaps: int, *, seed: int, env_name: str = GQCNN_ENV, spreads: Robu
         :func:`check_training_source` must accept ``env_name`` and ``seed``.
         False: an evaluation set (any environment, e.g. EGAD).
     """
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     from sfo_repro.agent import Agent, run_episode
     from sfo_repro.episode import Episode

@@ -98,7 +98,7 @@ def other_gripper_env(env):
 
 def _calibrate_heaps(sim, env, object_set, heaps, first: int, settings: SelectionSettings, counts: dict,
                      n_attempts: int, n_success: int, progress: bool) -> tuple[int, int]:
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     from sfo_repro.perception import make_perception
     from sfo_repro.policies import make_policy

@@ -95,7 +95,7 @@ def render_crops(pool: np.ndarray, n_heaps: int, rng: np.random.Generator, confi
     heap index, per-heap :func:`label_segments` stats). A heap that cannot
     be placed is skipped. One process, about 0.3 s per heap.
     """
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     from sfo_repro.environments import HEAP_SIZE, get_env
     from sfo_repro.errors import PlacementError
@@ -241,7 +241,7 @@ def train(data: CropDataset, config: TrainConfig, progress: bool = True) -> tupl
     Deterministic for ``config.seed`` on CPU.
     """
     import torch
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)

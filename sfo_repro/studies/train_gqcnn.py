@@ -200,7 +200,7 @@ def train_kind(samples, kind: str, config: GqcnnTrainConfig = GqcnnTrainConfig()
     :class:`~sfo_repro.studies.gqcnn_labels.GraspSamples`); returns (arrays
     named ``<kind>.<param>`` plus the scalars' mean and spread, record)."""
     import torch
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True)
