@@ -23,6 +23,7 @@ def test_numbers_are_three_significant_figures():
     assert narrative.number(1177.92) == "1,178"
     assert narrative.number(-0.962) == "-0.962"
     assert narrative.number(-0.0) == "0"
+    assert narrative.number(100.0, 2) == "100" and narrative.number(0.0001234) == "0.000123"
     assert narrative.number(float("nan")) == "n/a" and narrative.number(None) == "n/a"
     assert narrative.number(float("-inf")) == "-inf"
     assert narrative.interval(1, float("nan")) == "(no interval)"
@@ -128,8 +129,10 @@ def test_robustness_and_significance_sentences():
 def test_end_reasons_sentence():
     ends = pd.DataFrame([dict(env="type", policy="markov", end_reason="cleared", trials=1, share=0.25, left=0.0),
                          dict(env="type", policy="markov", end_reason="max_failures", trials=3, share=0.75, left=4.0),
+                         dict(env="egad", policy="markov", end_reason="max_failures", trials=4, share=1.0, left=9.0),
                          dict(env="type", policy="swap", end_reason="cleared", trials=4, share=1.0, left=0.0)])
-    assert narrative.end_reasons_markdown(ends) == "How markov's trials ended: type: cleared 25 %, max failures 75 %."
+    assert narrative.end_reasons_markdown(ends) == (
+        "How markov's trials ended: type: cleared 25 %, max failures 75 %; egad: max failures 100 %.")
 
 
 def test_a_saved_figure_shows_as_its_png_and_its_file_names(tmp_path):

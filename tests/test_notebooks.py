@@ -222,3 +222,106 @@ def test_a_full_run_drops_only_papermills_copies_of_notebooks_it_no_longer_has(t
     (nb / "my_analysis.ipynb").write_text(json.dumps({"cells": [], "metadata": {}, "nbformat": 4, "nbformat_minor": 5}))
     (nb / "broken.ipynb").write_text("not json")
     assert stale_executed_copies(tmp_path) == [nb / "08_claims.ipynb"]
+
+
+def _outputs(path):
+    nb = nbformat.read(path, as_version=4)
+    return nb, [(i, o) for i, c in enumerate(nb.cells) if c.cell_type == "code" for o in c.outputs]
+
+
+def test_executed_notebooks_hold_no_warning_banner_or_error(quick_run):
+    """Nothing on stderr (a warning, tqdm's IProgress notice, pybullet's banner, a progress bar), no error."""
+    out, _ = quick_run
+    for spec in NOTEBOOKS:
+        _, outputs = _outputs(out / "notebooks" / spec.file)
+        for i, o in outputs:
+            assert o.output_type != "error", (spec.file, i, o.get("ename"), o.get("evalue"))
+            assert not (o.output_type == "stream" and o.name == "stderr"), (spec.file, i, o.text[:300])
+            text = o.get("text", "") + "".join(str(v) for v in o.get("data", {}).values())
+            assert "Warning" not in text and "pybullet build time" not in text, (spec.file, i, text[:300])
+
+
+def test_executed_notebooks_and_their_html_hold_no_path_of_the_checkout(quick_run):
+    out, _ = quick_run
+    root = str(REPO_ROOT.resolve())
+    for spec in NOTEBOOKS:
+        executed = out / "notebooks" / spec.file
+        assert root not in executed.read_text(), spec.file
+        assert root not in executed.with_suffix(".html").read_text(), spec.stem
+        record = nbformat.read(executed, as_version=4).metadata["papermill"]
+        assert record["input_path"] == f"notebooks/{spec.file}"
+
+
+def test_a_repository_out_dir_is_passed_relative(tmp_path):
+    from sfo_repro.reproduce import out_dir_parameter
+
+    assert out_dir_parameter(REPO_ROOT / "paper_figures") == "paper_figures"
+    assert out_dir_parameter(REPO_ROOT) == "."
+    assert out_dir_parameter(tmp_path) == str(tmp_path)  # outside the checkout: as given
+
+
+def _inline_pngs(path) -> list[bytes]:
+    import base64
+
+    _, outputs = _outputs(path)
+    return [base64.b64decode(o.data["image/png"]) for _, o in outputs if "image/png" in o.get("data", {})]
+
+
+def test_every_figure_is_inline_where_it_is_made(quick_run):
+    """Each notebook that saves a figure shows it: the inline PNG is the saved file, byte for byte."""
+    out, _ = quick_run
+    for spec in NOTEBOOKS:
+        pngs = [a for a in spec.artefacts if a.endswith(".png")]
+        inline = _inline_pngs(out / "notebooks" / spec.file)
+        assert len(inline) == len(pngs), (spec.file, len(inline), pngs)
+        for name in pngs:
+            assert (out / name).read_bytes() in inline, (spec.file, name)
+
+
+def test_html_rendering_embeds_the_figures(quick_run):
+    """The HTML stands alone: every figure is a base64 PNG that decodes (an HTML check in place of a browser)."""
+    import base64
+    import re
+
+    out, manifest = quick_run
+    listed = {a["path"] for a in manifest["artefacts"]}
+    for spec in NOTEBOOKS:
+        html = out / "notebooks" / f"{spec.stem}.html"
+        assert f"notebooks/{spec.stem}.html" in listed
+        text = html.read_text()
+        assert text.lstrip().lower().startswith("<!doctype html") and "What this notebook found" in text
+        images = [base64.b64decode(m) for m in re.findall(r'src="data:image/png;base64,([^"]+)"', text)]
+        assert all(img[:8] == PNG_MAGIC and len(img) > 10_000 for img in images), spec.stem
+        for name in (a for a in spec.artefacts if a.endswith(".png")):
+            assert (out / name).read_bytes() in images, (spec.stem, name)
+
+
+def _generated_markdown(path) -> list[str]:
+    _, outputs = _outputs(path)
+    return [o.data["text/markdown"] for _, o in outputs if "text/markdown" in o.get("data", {})]
+
+
+def test_every_notebook_ends_with_what_it_found_and_states_its_claims(quick_run):
+    out, _ = quick_run
+    by_name = {spec.name: spec for spec in NOTEBOOKS}
+    for spec in NOTEBOOKS:
+        generated = _generated_markdown(out / "notebooks" / spec.file)
+        assert generated and generated[-1].startswith("## What this notebook found"), spec.file
+    c = pd.read_csv(out / "claims.csv")
+    # the sentence after each result names every claim it rests on, as 09 links it
+    for name, prefix in (("table2", "II-"), ("table3", "III-"), ("physical", "VII-")):
+        text = "\n".join(_generated_markdown(out / "notebooks" / by_name[name].file))
+        for cid in c.loc[c["id"].str.startswith(prefix), "id"]:
+            assert f"**{cid}**" in text, (name, cid)
+    links = "\n".join(_generated_markdown(out / "notebooks" / by_name["claims"].file))
+    import re
+
+    targets = set(re.findall(r"\]\(([^)]+\.(?:ipynb|html))\)", links))
+    assert targets and all((out / "notebooks" / t).exists() for t in targets), targets
+    assert all(f"| {cid} |" in links for cid in c["id"])
+
+
+def test_readme_links_every_html_rendering():
+    readme = (REPO_ROOT / "README.md").read_text()
+    for spec in NOTEBOOKS:
+        assert f"(paper_figures/notebooks/{spec.stem}.html)" in readme, spec.stem

@@ -445,3 +445,16 @@ def test_runner_draws_depth_noise_per_attempt_and_keeps_common_random_numbers():
     assert a == b and len(a) >= 1
     keys = ("gripper", "x", "y", "z", "quality", "success", "failure_mode")
     assert {k: a[0][k] for k in keys} == {k: c[0][k] for k in keys}
+
+
+def test_pybullet_prints_no_banner():
+    """pybullet's build-date line (at import, connect, disconnect) reaches neither stdout nor stderr:
+    a pool worker's stderr lands in the notebook that started it."""
+    import subprocess
+    import sys
+
+    code = ("from sfo_repro.sim._bullet import connect_direct, disconnect\n"
+            "c = connect_direct(); disconnect(c); c = connect_direct(); print('done')\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == "done\n" and res.stderr == ""

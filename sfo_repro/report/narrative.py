@@ -60,6 +60,8 @@ def number(value, digits: int = 3) -> str:
     if abs(v) >= 1000:
         return f"{v:,.0f}"
     text = f"{v:.{digits}g}"
+    if "e" in text and abs(v) >= 1:  # 100 to 2 figures: "100", not "1e+02"
+        text = f"{v:.0f}"
     return "0" if text == "-0" else text
 
 

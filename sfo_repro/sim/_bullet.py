@@ -1,11 +1,11 @@
 """The one place pybullet is imported, and where clients are opened.
 
-pybullet prints its build date into C's buffered stdout when a client
-connects, and onto stderr when one disconnects; the line would surface at
-exit and corrupt ``--json`` output or clutter notebooks, so
-:func:`connect_direct` runs with file descriptor 1 and :func:`disconnect`
-with descriptors 1 and 2 pointed at /dev/null, flushing C's buffers before
-restoring them.
+pybullet prints its build date when it is imported (onto stderr), when a
+client connects (into C's buffered stdout) and when one disconnects; the
+line would corrupt ``--json`` output or clutter notebooks (a pool worker's
+stderr lands in the notebook that started it), so the import,
+:func:`connect_direct` and :func:`disconnect` run with file descriptors 1
+and 2 pointed at /dev/null, flushing C's buffers before restoring them.
 """
 
 from __future__ import annotations
@@ -15,11 +15,9 @@ import ctypes
 import os
 import sys
 
-import pybullet as p
-
 
 @contextlib.contextmanager
-def _c_output_silenced(fds: tuple[int, ...] = (1,)):
+def _c_output_silenced(fds: tuple[int, ...] = (1, 2)):
     sys.stdout.flush()
     sys.stderr.flush()
     libc = ctypes.CDLL(None)
@@ -38,9 +36,13 @@ def _c_output_silenced(fds: tuple[int, ...] = (1,)):
         os.close(devnull)
 
 
+with _c_output_silenced((1, 2)):
+    import pybullet as p
+
+
 def connect_direct() -> int:
-    """A new DIRECT physics client, without pybullet's banner on stdout."""
-    with _c_output_silenced((1,)):
+    """A new DIRECT physics client, without pybullet's banner."""
+    with _c_output_silenced((1, 2)):
         return p.connect(p.DIRECT)
 
 
