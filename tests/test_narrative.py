@@ -74,6 +74,23 @@ def test_findings_counts_the_verdict_pairs():
     assert "- direction reproduced, magnitude reproduced: 2\n- direction reproduced, magnitude inconclusive: 1" in text
     assert "- a fact." in text and "claims table of record" in text and "`02_table2_simulation`" in text
     assert "table of record" not in narrative.findings("09_claims", t, of_record=True)
+    listed = narrative.findings("05_significance", facts=["- one\n- two", "three."])
+    assert "\n- one\n- two\n- three.\n" in listed and "- - one" not in listed  # a list of facts stays one list
+
+
+def test_table1_sim_sentence_skips_a_gripper_that_never_failed():
+    t = pd.DataFrame([
+        dict(section="gripper", failure_type="parallel_jaw", count=0, percent=0.0, denominator=4, paper_percent=33.0),
+        dict(section="gripper", failure_type="suction", count=4, percent=100.0, denominator=4, paper_percent=67.0),
+        dict(section="suction", failure_type="porous_surface", count=3, percent=75.0, denominator=4, paper_percent=0.0),
+        dict(section="suction", failure_type="edge_contact", count=1, percent=25.0, denominator=4, paper_percent=13.0),
+        dict(section="parallel_jaw", failure_type="insufficient_friction", count=0, percent=float("nan"),
+             denominator=0, paper_percent=100.0),
+    ])
+    assert narrative.table1_sim_markdown(t) == (
+        "Our Markov runs failed 4 times: parallel_jaw 0 % (paper 33 %), suction 100 % (paper 67 %). Most frequent "
+        "label per section: suction: porous_surface (75 % of 4); parallel_jaw: none. These shares describe our "
+        "emulation, not a test of the paper.")
 
 
 def test_every_committed_claim_links_to_a_notebook_that_exists():

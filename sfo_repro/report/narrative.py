@@ -150,7 +150,7 @@ def findings(notebook: str, claims: pd.DataFrame | None = None, facts: tuple[str
         lines.append(f"{len(claims)} claims of the paper are tested here:")
         lines += [f"- direction {d}, magnitude {m}: {n}" for (d, m), n in counts.items()]
         lines.append("")
-    lines += [f"- {f}" for f in facts]
+    lines += [f if f.lstrip().startswith("- ") else f"- {f}" for f in facts]  # a list stays one list
     if claims is not None and len(claims) and not of_record:
         lines += ["", "The claims table of record, with Holm-adjusted p-values over every claim and the "
                       "sensitivity study's robustness, is `claims.md` (notebook `09_claims`); this notebook's "
@@ -209,6 +209,10 @@ def table1_sim_markdown(t1_sim: pd.DataFrame) -> Prose:
     total = int(grip["count"].sum())
     parts = []
     for section, g in t1_sim[t1_sim["section"] != "gripper"].groupby("section", sort=False):
+        g = g[g["count"] > 0]
+        if not len(g):
+            parts.append(f"{section}: none")
+            continue
         top = g.sort_values("count", ascending=False).iloc[0]
         parts.append(f"{section}: {top.failure_type} ({number(top.percent)} % of {int(top.denominator)})")
     by_gripper = ", ".join(f"{r.failure_type} {number(r.percent)} % (paper {number(r.paper_percent)} %)"
