@@ -14,8 +14,9 @@ def register(sub) -> None:
         help="rebuild the paper's tables and figures by running every notebook headless",
         description=(
             "Execute the notebooks under notebooks/ with papermill on the project's kernel, write each "
-            "artefact and an executed copy of each notebook into --out, and MANIFEST.json listing which "
-            f"notebook produced which file. Notebooks: {listing}. Simulation runs are cached, so a second "
+            "artefact into --out, an executed copy of each notebook (figures inline) and its HTML rendering into "
+            "--out/notebooks/, and MANIFEST.json listing which notebook produced which file. Paths in the "
+            f"executed copies are relative to the repository. Notebooks: {listing}. Simulation runs are cached, so a second "
             "run reuses them."
         ),
     )
