@@ -325,3 +325,18 @@ def test_readme_links_every_html_rendering():
     readme = (REPO_ROOT / "README.md").read_text()
     for spec in NOTEBOOKS:
         assert f"(paper_figures/notebooks/{spec.stem}.html)" in readme, spec.stem
+
+
+def test_papermills_record_is_made_relative_to_the_repository(tmp_path):
+    from sfo_repro.reproduce import portable_record
+
+    path = tmp_path / "x.ipynb"
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["papermill"] = {"input_path": str(REPO_ROOT / "notebooks" / "x.ipynb"),
+                                "output_path": str(REPO_ROOT / "paper_figures" / "notebooks" / "x.ipynb"),
+                                "parameters": {"out_dir": "paper_figures"}}
+    path.write_text(nbformat.writes(nb))
+    portable_record(path)
+    record = nbformat.read(path, as_version=4).metadata["papermill"]
+    assert record == {"input_path": "notebooks/x.ipynb", "output_path": "paper_figures/notebooks/x.ipynb",
+                      "parameters": {"out_dir": "paper_figures"}}
