@@ -85,7 +85,7 @@ def _label(outcome) -> str:
 def verdict_changes(env: str, n_heaps: int, *, seed: int = 0, top: int = 5, draws: int = 4,
                     progress: bool = True) -> GeometryCheck:
     """Judge the executed grasps of ``n_heaps`` heaps both ways (see the module docstring)."""
-    from tqdm.auto import tqdm
+    from sfo_repro.progress import tqdm
 
     from sfo_repro.agent import Agent, run_episode
     from sfo_repro.episode import Episode
