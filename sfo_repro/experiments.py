@@ -44,6 +44,10 @@ class ExperimentPlan:
     sensitivity_trials : heaps per cell and variant of the sensitivity study
         (50: ten variants at Table II's 500 would take ten times its ~20 min;
         at 50 an interval is ~3x as wide, enough to see a sign flip).
+    plain_trials : Markov heaps in ``plain`` for the claim on Dex-Net 4.0's
+        reliability on standard objects (100: ~1,500 attempts put the
+        interval on the success rate near +-0.02, a tenth of the gap to 95 %;
+        the paper prints no n for it).
     """
 
     table2_envs: tuple[str, ...] = TABLE_II_ENVS
@@ -56,6 +60,7 @@ class ExperimentPlan:
     table1_trials: int = 100
     perception_trials: int = 100
     sensitivity_trials: int = 50
+    plain_trials: int = 100
 
     @property
     def table2_total(self) -> int:

@@ -84,7 +84,8 @@ PARAMETERS: dict[str, tuple[NotebookParam, ...]] = {
                                 quick=_QUICK_PERCEPTION),
                   SEED, WORKERS, SCHEDULER, RESAMPLES, *PHYSICAL, VARIANT,
                   NotebookParam("sensitivity_trials", int, minimum=1, full=PAPER.sensitivity_trials,
-                                quick=_QUICK_SENSITIVITY)),
+                                quick=_QUICK_SENSITIVITY),
+                  NotebookParam("plain_trials", int, minimum=1, full=PAPER.plain_trials, quick=4)),
 }
 
 
