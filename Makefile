@@ -15,7 +15,7 @@ SIM_TESTS  ?= tests/test_sim_world.py tests/test_sim_outcome.py tests/test_sim_c
               tests/test_runner.py tests/test_cache_persistence.py tests/test_perception.py tests/test_egad.py \
               tests/test_conformance.py
 
-.PHONY: install test test-portable reproduce reproduce-quick lab bench crosscheck clean-cache help
+.PHONY: install test test-portable reproduce statistics reproduce-quick lab bench crosscheck clean-cache help
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -45,6 +45,9 @@ test-portable: install  ## the simulation-dependent tests again, computing as an
 
 reproduce: install  ## run every notebook headless at paper scale, write paper_figures/
 	$(VENV)/bin/sfo-repro reproduce --out paper_figures
+
+statistics: install  ## every table, figure and verdict from paper_figures/heap_results.parquet, simulating nothing
+	$(VENV)/bin/sfo-repro reproduce --from-results --out paper_figures
 
 reproduce-quick: install  ## the same at smoke scale, into .cache/quick_figures
 	$(VENV)/bin/sfo-repro reproduce --quick --out .cache/quick_figures

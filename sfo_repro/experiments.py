@@ -14,6 +14,7 @@ there with the same seed.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 from pathlib import Path
@@ -76,11 +77,12 @@ class ExperimentPlan:
 PAPER = ExperimentPlan()
 
 
-def run_dir_for(config: "RunConfig") -> Path:
-    """The cache folder of a configuration: ``<cache>/runs/<env>-<digest>``.
+def run_dir_for(config: "RunConfig", digest: str | None = None) -> Path:
+    """The cache folder of a configuration: ``<cache>/runs/<env>-<digest>``
+    (``digest``: the config's, when the caller has it).
     Any change of a setting, of the object set, of the embedding weights
     (estimated perception) or of the variant gives another folder."""
-    return cache_dir() / "runs" / f"{config.env}-{config.digest()}"
+    return cache_dir() / "runs" / f"{config.env}-{digest or config.digest()}"
 
 
 def heap_cache_dir() -> Path:
@@ -95,6 +97,13 @@ class Execution:
     seed : the root seed (trial i of every policy shares heap i). variant : a
         named modelling variant (:data:`sfo_repro.variants.VARIANTS`), ``None``
         the default model. These two decide the numbers.
+    runs : where trials come from. ``"simulate"``: the run cache, simulating
+        what it lacks. ``"results"``: never simulate; the run cache when it
+        holds every trial asked for, else the per-heap results
+        (:func:`sfo_repro.paths.heap_results_path`) when they hold the run's
+        digest, else :class:`SfoReproError` naming the command that
+        regenerates them. Either gives the same attempt-log columns the
+        statistics read, so the same numbers.
     workers, scheduler : local worker processes, or ``"local"`` /
         ``tcp://HOST:PORT`` for dask.distributed; progress : a progress bar.
         These never change a result.
@@ -105,11 +114,131 @@ class Execution:
     scheduler: str | None = None
     variant: str | None = None
     progress: bool = False
+    runs: str = "simulate"
+
+    def __post_init__(self):
+        if self.runs not in RUN_SOURCES:
+            raise SfoReproError(f"runs must be one of {', '.join(RUN_SOURCES)}, got {self.runs!r}")
 
     @classmethod
     def of(cls, params: dict) -> "Execution":
         """From a notebook's parameters (those it has; the rest at their defaults)."""
-        return cls(**{k: params[k] for k in ("seed", "workers", "scheduler", "variant") if k in params})
+        return cls(**{k: params[k] for k in ("seed", "workers", "scheduler", "variant", "runs") if k in params})
+
+
+#: Where :class:`Execution` takes trials from (see its ``runs``).
+RUN_SOURCES = ("simulate", "results")
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """One run :func:`simulate` returned while :func:`recording`: its digest,
+    variant, object set (cache key and hash) and attempt log."""
+
+    digest: str
+    variant: str | None
+    object_set: str
+    object_set_hash: str
+    log: object
+
+
+_RECORDING: list[list[Recorded]] = []
+
+
+@contextmanager
+def recording():
+    """Collect every run :func:`simulate` returns inside the block (a list of
+    :class:`Recorded`): what :func:`heap_results_of` writes out."""
+    runs: list[Recorded] = []
+    _RECORDING.append(runs)
+    try:
+        yield runs
+    finally:
+        _RECORDING.remove(runs)
+
+
+def heap_results_of(recorded: Sequence[Recorded]):
+    """The per-heap rows (:mod:`sfo_repro.run.results`) of recorded runs, one
+    row per (run, policy, heap) however often a run was read."""
+    import pandas as pd
+
+    from sfo_repro.run.results import COLUMNS, heap_results
+
+    frames = [heap_results(r.log, digest=r.digest, variant=r.variant, object_set=r.object_set,
+                           object_set_hash=r.object_set_hash) for r in recorded]
+    if not frames:
+        return pd.DataFrame(columns=list(COLUMNS))
+    frame = pd.concat(frames, ignore_index=True)
+    return frame.drop_duplicates(["digest", "policy", "trial"], ignore_index=True)
+
+
+_COMMITTED: dict[tuple[str, int, int], object] = {}
+
+
+def _committed_results():
+    """The per-heap results file's rows (read once per file version), or ``None`` if there is none."""
+    from sfo_repro.paths import heap_results_path
+    from sfo_repro.run.results import read_results
+
+    path = heap_results_path()
+    if not path.exists():
+        return path, None
+    st = path.stat()
+    key = (str(path), st.st_size, st.st_mtime_ns)
+    if key not in _COMMITTED:
+        _COMMITTED.clear()
+        _COMMITTED[key] = read_results(path)
+    return path, _COMMITTED[key]
+
+
+def _object_set_identity(config: "RunConfig", committed) -> tuple[str, str]:
+    """(cache key, content hash) of the config's object set, without building it:
+    the cached set's hash if it is cached, else (runs from the per-heap results
+    only) the hash the results record for a set of the same cache key (name,
+    generator version, shipped data digest)."""
+    from sfo_repro.objects.sets import cache_path, cached_hash
+
+    name = config.spec.object_set
+    key = cache_path(name).stem
+    h = cached_hash(name)
+    if h is None and committed is not None:
+        known = committed.loc[committed["object_set"] == key, "object_set_hash"]
+        h = str(known.iloc[0]) if len(known) else None
+    if h is None:
+        from sfo_repro.objects.sets import load_object_set
+
+        h = load_object_set(name).hash
+    return key, h
+
+
+def _cached_log(out: Path, policies: Sequence[str], n_trials: int):
+    """The cached run's attempt log if it holds every trial asked for, else ``None``."""
+    from sfo_repro.run import RunDir, read_run
+
+    run = RunDir(out)
+    if not (out / "run.json").exists() or not all(run.is_done(p, t) for p in policies for t in range(n_trials)):
+        return None
+    return read_run(out, policies, n_trials)
+
+
+def _from_results(config: "RunConfig", policies: Sequence[str], n_trials: int, digest: str, path: Path, committed):
+    """The attempt log of ``config``'s run from the per-heap results, or :class:`SfoReproError`."""
+    from sfo_repro import SIM_VERSION
+    from sfo_repro.run.results import REGENERATE, attempt_log, select_run
+
+    what = f"{config.env} ({config.variant or 'default model'}, {config.perception}, r = {config.radius} m)"
+    if committed is None:
+        raise SfoReproError(f"no cached run and no per-heap results ({path}) for {what}: "
+                            f"run `{REGENERATE}` to simulate them")
+    rows = select_run(committed, digest, policies, n_trials)
+    if rows is not None and not rows["sim_version"].astype(str).eq(SIM_VERSION).all():
+        rows = None  # the digest holds SIM_VERSION already; a file edited by hand still says which it was
+    if rows is None:
+        versions = sorted(set(committed["sim_version"].astype(str)))
+        why = (f"made by SIM_VERSION {', '.join(versions)}, this is {SIM_VERSION}" if versions != [SIM_VERSION]
+               else f"no run with digest {digest} and {n_trials} heaps of {', '.join(policies)}")
+        raise SfoReproError(f"{path} is stale for {what} ({why}); regenerate it with `{REGENERATE}`")
+    return attempt_log(rows)
 
 
 def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execution = Execution(), *,
@@ -124,9 +253,28 @@ def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execut
     from sfo_repro.variants import apply_variant
 
     ex = execution
+    policies = list(dict.fromkeys(policies))
     config = apply_variant(RunConfig(env=env, seed=ex.seed, radius=radius, min_radius=min_radius,
                                      perception=perception), overrides, ex.variant)
-    out = run_dir_for(config)
+    path, committed = _committed_results() if ex.runs == "results" else (None, None)
+    object_set, object_set_hash = _object_set_identity(config, committed)
+    digest = config.digest(object_set_hash)
+    out = run_dir_for(config, digest)
+    if ex.runs == "results":
+        log = _cached_log(out, policies, n_trials)
+        if log is None:
+            log = _from_results(config, policies, n_trials, digest, path, committed)
+    else:
+        log = _simulate(config, policies, n_trials, out, ex)
+    for runs in _RECORDING:
+        runs.append(Recorded(digest, config.variant, object_set, object_set_hash, log))
+    return log
+
+
+def _simulate(config: "RunConfig", policies: list[str], n_trials: int, out: Path, ex: Execution):
+    from sfo_repro.run import read_run, run_experiment
+
+    env = config.env
     summary = run_experiment(config, policies, n_trials, out, workers=ex.workers, scheduler=ex.scheduler,
                              progress=ex.progress, heap_cache=heap_cache_dir())
     if summary.errors:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sfo_repro.errors import UserInputError
-from sfo_repro.experiments import PAPER
+from sfo_repro.experiments import PAPER, RUN_SOURCES
 from sfo_repro.paper import paper_values
 from sfo_repro.paths import EXAMPLE_MODES
 from sfo_repro.provenance import Artefacts, Param
@@ -53,6 +53,9 @@ SCHEDULER = NotebookParam("scheduler", str, optional=True, full=None)
 RESAMPLES = NotebookParam("n_resamples", int, minimum=100, full=10000, quick=500)
 #: a named modelling variant (:data:`sfo_repro.variants.VARIANTS`) of every simulation the notebook runs
 VARIANT = NotebookParam("variant", str, optional=True, full=None)
+#: where the notebook's trials come from (:class:`~sfo_repro.experiments.Execution`'s ``runs``;
+#: ``sfo-repro reproduce --from-results`` passes "results")
+RUNS = NotebookParam("runs", str, choices=RUN_SOURCES, full="simulate")
 PHYSICAL = (NotebookParam("physical_dir", str, full=""),
             NotebookParam("example", str, choices=EXAMPLE_MODES, full="auto"),
             NotebookParam("t_pick_s", (int, float), minimum=1e-6, full=float(paper_values()["fig5_t_pick_s"])))
@@ -61,12 +64,13 @@ _QUICK_PERCEPTION, _QUICK_SENSITIVITY = 1, 1
 
 #: Every notebook's parameters, by file stem, in the order of its parameters cell.
 PARAMETERS: dict[str, tuple[NotebookParam, ...]] = {
-    "01_table1_failure_taxonomy": (OUT_DIR, N_TRIALS.at(PAPER.table1_trials, 3), SEED, WORKERS, SCHEDULER, VARIANT),
+    "01_table1_failure_taxonomy": (OUT_DIR, N_TRIALS.at(PAPER.table1_trials, 3), SEED, WORKERS, SCHEDULER, VARIANT,
+                                   RUNS),
     "02_table2_simulation": (OUT_DIR, N_TRIALS.at(PAPER.table2_trials, 4), SEED, WORKERS, SCHEDULER,
-                             RESAMPLES.at(10000), VARIANT),
+                             RESAMPLES.at(10000), VARIANT, RUNS),
     "03_table3_circle_radius": (OUT_DIR, N_TRIALS.at(PAPER.table3_trials, 4),
                                 NotebookParam("radii", list, full=list(PAPER.table3_radii)), SEED, WORKERS, SCHEDULER,
-                                RESAMPLES.at(10000), VARIANT),
+                                RESAMPLES.at(10000), VARIANT, RUNS),
     "04_fig5_physical": (OUT_DIR, *PHYSICAL, SEED, RESAMPLES),
     "05_significance": (OUT_DIR, N_TRIALS.at(PAPER.table2_trials, 4), SEED, WORKERS, SCHEDULER, RESAMPLES,
                         NotebookParam("n_permutations", int, minimum=100, full=10000, quick=500), *PHYSICAL, VARIANT),
@@ -75,9 +79,9 @@ PARAMETERS: dict[str, tuple[NotebookParam, ...]] = {
                       NotebookParam("segmentation_heaps", int, minimum=1, full=15, quick=1),
                       NotebookParam("after_picks", int, minimum=0, full=4, quick=1),
                       NotebookParam("retrieval_heaps", int, minimum=1, full=35, quick=3),
-                      SEED, WORKERS, SCHEDULER, RESAMPLES),
+                      SEED, WORKERS, SCHEDULER, RESAMPLES, RUNS),
     "08_sensitivity": (OUT_DIR, N_TRIALS.at(PAPER.sensitivity_trials, _QUICK_SENSITIVITY), SEED, WORKERS, SCHEDULER,
-                       RESAMPLES.at(2000, 200)),
+                       RESAMPLES.at(2000, 200), RUNS),
     "09_claims": (OUT_DIR, N_TRIALS.at(PAPER.table2_trials, 4),
                   NotebookParam("radius_trials", int, minimum=1, full=PAPER.table3_trials, quick=4),
                   NotebookParam("perception_trials", int, minimum=1, full=PAPER.perception_trials,
@@ -113,10 +117,20 @@ def start(notebook: str, **params) -> Artefacts:
     return _start_artefacts(notebook, {p.name: p for p in declared(notebook)}, **params)
 
 
+#: The notebooks that only compute statistics from runs: they never simulate
+#: (``runs="results"``: the run cache when warm, else the per-heap results), so a
+#: lab re-running them on its own trials needs no simulator.
+STATISTICS_NOTEBOOKS = ("05_significance", "09_claims")
+
+
 def execution(art: Artefacts):
     """The :class:`~sfo_repro.experiments.Execution` of a notebook's
     simulations, from its validated parameters (seed, workers, scheduler,
-    variant; those it lacks at their defaults)."""
+    variant, runs; those it lacks at their defaults; ``runs="results"`` for
+    :data:`STATISTICS_NOTEBOOKS`)."""
+    import dataclasses
+
     from sfo_repro.experiments import Execution
 
-    return Execution.of(art.params)
+    ex = Execution.of(art.params)
+    return dataclasses.replace(ex, runs="results") if art.notebook in STATISTICS_NOTEBOOKS else ex

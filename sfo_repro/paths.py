@@ -39,6 +39,16 @@ def figures_dir() -> Path:
     return REPO_ROOT / "paper_figures"
 
 
+#: File name of the per-heap results in an output folder (:mod:`sfo_repro.run.results`).
+HEAP_RESULTS = "heap_results.parquet"
+
+
+def heap_results_path() -> Path:
+    """The per-heap results the statistics read when the run cache is cold:
+    ``$SFO_REPRO_RESULTS`` if set, else the committed ``paper_figures/heap_results.parquet``."""
+    return Path(os.environ.get("SFO_REPRO_RESULTS", figures_dir() / HEAP_RESULTS))
+
+
 def cache_dir() -> Path:
     """Generated object sets and cached simulation runs.
 

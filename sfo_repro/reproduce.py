@@ -155,15 +155,53 @@ def _resolve_out(out_dir: Path | str) -> Path:
     return out if out.is_absolute() else (Path.cwd() / out)
 
 
+def _scale(stem: str, name: str, quick: bool):
+    from sfo_repro.notebook_params import full_values, quick_overrides
+
+    return {**full_values(stem), **(quick_overrides(stem) if quick else {})}[name]
+
+
+def export_heap_results(out_dir: Path | str, *, quick: bool = False) -> Path:
+    """Write ``<out_dir>/heap_results.parquet``: the per-heap results
+    (:mod:`sfo_repro.run.results`) of every simulated run behind the
+    notebooks' tables at their full (``quick``: quick) scale -- Tables I-III,
+    the perception runs, the sensitivity variants -- read from the run cache
+    (never simulated: :class:`~sfo_repro.experiments.Execution` ``runs="results"``)."""
+    from sfo_repro.experiments import Execution, heap_results_of, recording
+    from sfo_repro.paths import HEAP_RESULTS
+    from sfo_repro.report import perception, runs, sensitivity
+    from sfo_repro.run.results import write_results
+
+    n = lambda stem, name="n_trials": _scale(stem, name, quick)  # noqa: E731
+    ex = Execution(seed=_scale("02_table2_simulation", "seed", quick), runs="results")
+    with recording() as recorded:
+        runs.table1_runs(n("01_table1_failure_taxonomy"), ex)
+        runs.table2_runs(n("02_table2_simulation"), ex)
+        runs.table3_runs(n("03_table3_circle_radius"), n("03_table3_circle_radius", "radii"), ex)
+        perception.table2_perception_runs(n("07_perception"), ex)
+        perception.physical_perception_runs(n("07_perception"), ex)
+        sensitivity.sensitivity_runs(n("08_sensitivity"), execution=ex)
+    return write_results(heap_results_of(recorded), _resolve_out(out_dir) / HEAP_RESULTS)
+
+
 def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | None = None,
-              progress: bool = True, cell_timeout: int | None = None, extra_params: dict | None = None) -> dict:
+              progress: bool = True, cell_timeout: int | None = None, extra_params: dict | None = None,
+              from_results: bool = False) -> dict:
     """Execute the selected notebooks into ``out_dir``; returns the manifest.
 
     Notebooks run with the repository as working directory and
     ``out_dir`` as their ``out_dir`` parameter. A notebook that fails stops
     the run with :class:`UserInputError` naming it and the executed copy
     (which holds the traceback); artefacts already written stay.
+
+    from_results : no notebook simulates a trial: every run comes from the
+        run cache when it holds it, else from the per-heap results
+        (:func:`sfo_repro.paths.heap_results_path`; notebooks with a ``runs``
+        parameter get ``"results"``). Otherwise, a run of every notebook
+        (no ``only``) ends by writing ``<out_dir>/heap_results.parquet``
+        (:func:`export_heap_results`).
     """
+    from sfo_repro.notebook_params import declared
     import papermill as pm
     from tqdm.auto import tqdm
 
@@ -174,6 +212,8 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
     entries, timings = _previous_entries(manifest_path, full=only is None)
     for spec in tqdm(specs, desc="notebooks", unit="nb", disable=not progress):
         params = {"out_dir": str(out), **(spec.quick if quick else {}), **(extra_params or {})}
+        if from_results and any(p.name == "runs" for p in declared(spec.stem)):
+            params["runs"] = "results"
         executed = out / "notebooks" / spec.file
         t0 = time.time()
         try:
@@ -191,6 +231,12 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
         if missing:
             raise UserInputError(f"notebook {spec.file} ran but did not write {', '.join(missing)}")
         entries.update(manifest_entries(spec))
+    if only is None and not from_results:
+        t0 = time.time()
+        path = export_heap_results(out, quick=quick)
+        timings["heap_results"] = round(time.time() - t0, 1)
+        entries[path.name] = {"path": path.name, "notebook": "sfo_repro/reproduce.py",
+                              "title": "per-heap results of every simulated run (sfo_repro/run/results.py)"}
     if only is None:
         for stale in stale_executed_copies(out):
             stale.unlink()  # an executed copy of a notebook the map no longer has (e.g. one renumbered)

@@ -8,13 +8,17 @@ what the analysis will read.
 - ``list`` shows every CSV there, its trials and attempts, and whether the
   analysis reads it.
 
-Then ``sfo-repro reproduce --only physical --only significance`` re-runs the
-analysis.
+Then :data:`NEXT_COMMAND` (the README's) re-runs the analysis: Fig. 5, the
+significance tests and the claims, without simulating (the simulated side
+comes from the run cache or ``paper_figures/heap_results.parquet``).
 """
 
 from __future__ import annotations
 
 import sys
+
+#: What to run after ``physical add``, exactly as the README's "Add your own trials" shows it.
+NEXT_COMMAND = "sfo-repro reproduce --only physical --only significance --only claims"
 
 
 def register(sub) -> None:
@@ -25,7 +29,7 @@ def register(sub) -> None:
             "Manage the physical-trial logs analysed by the Fig. 5 and significance notebooks. "
             "'add' validates a CSV in the attempt-log format and copies it into data/physical/ "
             "(never overwriting); 'template' writes a template CSV; 'list' shows the files. "
-            "Afterwards run: sfo-repro reproduce --only physical --only significance"
+            f"Afterwards run: {NEXT_COMMAND} (about a minute; nothing is simulated)"
         ),
     )
     p.add_argument("--dir", default=None, metavar="DIR",
@@ -102,8 +106,7 @@ def run_add(args) -> int:
     from sfo_repro.attempt_log import summarize_file
 
     n_trials, n_attempts = summarize_file(dest)
-    print(f"added {dest} ({n_trials} trials, {n_attempts} attempts); now run: "
-          "sfo-repro reproduce --only physical --only significance", file=sys.stderr)
+    print(f"added {dest} ({n_trials} trials, {n_attempts} attempts); now run: {NEXT_COMMAND}", file=sys.stderr)
     return 0
 
 

@@ -16,13 +16,19 @@ def register(sub) -> None:
             "Execute the notebooks under notebooks/ with papermill on the project's kernel, write each "
             "artefact and an executed copy of each notebook into --out, and MANIFEST.json listing which "
             f"notebook produced which file. Notebooks: {listing}. Simulation runs are cached, so a second "
-            "run reuses them."
+            "run reuses them; a run of every notebook ends by writing heap_results.parquet (the per-heap "
+            "results of every simulated run) into --out. The significance and claims notebooks never simulate: "
+            "they read the run cache, else paper_figures/heap_results.parquet. --from-results makes every "
+            "notebook do so."
         ),
     )
     p.add_argument("--quick", action="store_true", help="smoke scale (a few trials): minutes instead of the paper's scale")
     p.add_argument("--out", default="paper_figures", metavar="DIR", help="output folder (default paper_figures)")
     p.add_argument("--only", action="append", metavar="NAME", default=None,
                    help="run only this notebook (repeatable): " + ", ".join(nb.name for nb in NOTEBOOKS))
+    p.add_argument("--from-results", action="store_true",
+                   help="simulate nothing: every run from the run cache, else from paper_figures/heap_results.parquet "
+                        "($SFO_REPRO_RESULTS); a stale file is refused (minutes instead of about an hour)")
     p.add_argument("--cell-timeout", type=int, default=None, metavar="SECONDS", help="papermill per-cell timeout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -32,7 +38,7 @@ def run(args) -> int:
     from sfo_repro.reproduce import reproduce
 
     manifest = reproduce(args.out, quick=args.quick, only=args.only, progress=not args.no_progress,
-                         cell_timeout=args.cell_timeout)
+                         cell_timeout=args.cell_timeout, from_results=args.from_results)
     print(f"{args.out}: {len(manifest['artefacts'])} artefacts listed in MANIFEST.json "
           f"({', '.join(f'{k} {v:.0f} s' for k, v in manifest['seconds'].items())})", file=sys.stderr)
     return 0

@@ -175,6 +175,15 @@ def load_object_set(name: str, progress: bool = True) -> ObjectSet:
     return result
 
 
+def cached_hash(name: str) -> str | None:
+    """The content hash of set ``name`` if it is memoised or in the disk
+    cache (read and checked), else ``None``: never builds the set."""
+    _check_name(name)
+    if name in _MEMO or cache_path(name).exists():
+        return load_object_set(name).hash
+    return None
+
+
 def _check_name(name: str) -> None:
     if name not in SET_NAMES:
         raise UserInputError(f"unknown object set {name!r} (choose from {', '.join(SET_NAMES)})")
