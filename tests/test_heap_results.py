@@ -17,10 +17,12 @@ from sfo_repro import SIM_VERSION
 from sfo_repro.errors import SfoReproError, UserInputError
 from sfo_repro.experiments import Execution, heap_results_of, recording, simulate
 from sfo_repro.metrics import per_trial_table
-from sfo_repro.paths import HEAP_RESULTS, REPO_ROOT
+from sfo_repro.paths import HEAP_RESULTS, REPO_ROOT, cache_dir
 from sfo_repro.run.results import COLUMNS, REGENERATE, attempt_log, heap_results, read_results, write_results
 
 SFO = os.path.join(os.path.dirname(sys.executable), "sfo-repro")
+#: The object sets of the cache the tests run with (built once, shared read-only).
+OBJECTS = cache_dir() / "objects"
 
 
 def _log(outcomes: dict[tuple[str, int], str], end: dict[tuple[str, int], str]) -> pd.DataFrame:
@@ -77,9 +79,8 @@ def tiny_run(tmp_path_factory):
     """Two policies x 3 heaps in ``egad`` (the fastest environment), simulated into a cache of its own,
     and the per-heap results file of that run."""
     cache = tmp_path_factory.mktemp("cache")
-    objects = REPO_ROOT / ".cache" / "objects"
-    if objects.is_dir():
-        (cache / "objects").symlink_to(objects)
+    OBJECTS.mkdir(parents=True, exist_ok=True)
+    (cache / "objects").symlink_to(OBJECTS)
     mp = pytest.MonkeyPatch()
     mp.setenv("SFO_REPRO_CACHE", str(cache))
     with recording() as rec:
@@ -92,31 +93,30 @@ def tiny_run(tmp_path_factory):
 def _cold(monkeypatch, tmp_path, results, name="cold"):
     cold = tmp_path / name
     cold.mkdir()
-    objects = REPO_ROOT / ".cache" / "objects"
-    if objects.is_dir():
-        (cold / "objects").symlink_to(objects)
+    (cold / "objects").symlink_to(OBJECTS)
     monkeypatch.setenv("SFO_REPRO_CACHE", str(cold))
     monkeypatch.setenv("SFO_REPRO_RESULTS", str(results))
     return cold
 
 
 def test_the_paired_bootstrap_is_the_same_from_the_cache_and_from_the_file(tiny_run, monkeypatch, tmp_path):
-    from sfo_repro.report import significance
-    from sfo_repro.report.claims import simulation_claims
+    from sfo_repro import stats
 
     warm, path, _ = tiny_run
     cold = _cold(monkeypatch, tmp_path, path)
     from_file = simulate("egad", ["markov", "swap"], 3, Execution(runs="results"))
     assert not (cold / "runs").exists() and not (cold / "heaps").exists()  # nothing simulated
-    pd.testing.assert_frame_equal(per_trial_table(from_file), per_trial_table(warm))
-    a = significance.significance_table(warm, None, np.random.default_rng(1), n_resamples=300, n_permutations=200)
-    b = significance.significance_table(from_file, None, np.random.default_rng(1), n_resamples=300,
-                                        n_permutations=200)
-    pd.testing.assert_frame_equal(a, b)
-    assert a["mpph_diff_low"].notna().any()
-    ca = simulation_claims(warm, np.random.default_rng(2), n_resamples=200, n_permutations=100)
-    cb = simulation_claims(from_file, np.random.default_rng(2), n_resamples=200, n_permutations=100)
-    assert pd.DataFrame(ca).equals(pd.DataFrame(cb))
+    pt_warm, pt_file = per_trial_table(warm), per_trial_table(from_file)
+    pd.testing.assert_frame_equal(pt_file, pt_warm)
+    for metric in ("mpph", "posp"):
+        a, b, _ = stats.paired_values(pt_warm, metric, "egad", "markov", "swap")
+        c, d, _ = stats.paired_values(pt_file, metric, "egad", "markov", "swap")
+        x = stats.bootstrap_compare(a, b, np.random.default_rng(1), paired=True, n_resamples=500)
+        y = stats.bootstrap_compare(c, d, np.random.default_rng(1), paired=True, n_resamples=500)
+        assert (x.estimate, x.low, x.high) == (y.estimate, y.low, y.high)
+    ta = stats.comparison_table(pt_warm, rng=np.random.default_rng(2), n_resamples=300)
+    tb = stats.comparison_table(pt_file, rng=np.random.default_rng(2), n_resamples=300)
+    pd.testing.assert_frame_equal(ta, tb)
     # a prefix of the file serves fewer heaps
     two = simulate("egad", ["swap"], 2, Execution(runs="results"))
     assert sorted(set(two["trial"])) == [0, 1] and set(two["policy"]) == {"swap"}
@@ -226,3 +226,10 @@ def test_the_labs_two_commands_on_a_fresh_clone(tmp_path):
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     assert not (cold / "runs").exists() and not (cold / "heaps").exists() and not (cold / "objects").exists()
+
+
+def test_the_readme_documents_every_column():
+    text = (REPO_ROOT / "paper_figures" / "README.md").read_text()
+    documented = [line.split("|")[1].strip().strip("`") for line in text.splitlines()
+                  if line.startswith("| `")]
+    assert documented == list(COLUMNS)
