@@ -46,7 +46,7 @@ test-portable: install  ## the simulation-dependent tests again, computing as an
 reproduce: install  ## run every notebook headless at paper scale, write paper_figures/
 	$(VENV)/bin/sfo-repro reproduce --out paper_figures
 
-statistics: install  ## every table, figure and verdict from paper_figures/heap_results.parquet, simulating nothing
+statistics: install  ## every notebook with its runs from paper_figures/heap_results.parquet: no trial simulated
 	$(VENV)/bin/sfo-repro reproduce --from-results --out paper_figures
 
 reproduce-quick: install  ## the same at smoke scale, into .cache/quick_figures

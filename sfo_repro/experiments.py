@@ -97,7 +97,7 @@ class Execution:
     seed : the root seed (trial i of every policy shares heap i). variant : a
         named modelling variant (:data:`sfo_repro.variants.VARIANTS`), ``None``
         the default model. These two decide the numbers.
-    runs : where trials come from. ``"simulate"``: the run cache, simulating
+    runs_from : where trials come from. ``"simulate"``: the run cache, simulating
         what it lacks. ``"results"``: never simulate; the run cache when it
         holds every trial asked for, else the per-heap results
         (:func:`sfo_repro.paths.heap_results_path`) when they hold the run's
@@ -114,19 +114,19 @@ class Execution:
     scheduler: str | None = None
     variant: str | None = None
     progress: bool = False
-    runs: str = "simulate"
+    runs_from: str = "simulate"
 
     def __post_init__(self):
-        if self.runs not in RUN_SOURCES:
-            raise SfoReproError(f"runs must be one of {', '.join(RUN_SOURCES)}, got {self.runs!r}")
+        if self.runs_from not in RUN_SOURCES:
+            raise SfoReproError(f"runs_from must be one of {', '.join(RUN_SOURCES)}, got {self.runs_from!r}")
 
     @classmethod
     def of(cls, params: dict) -> "Execution":
         """From a notebook's parameters (those it has; the rest at their defaults)."""
-        return cls(**{k: params[k] for k in ("seed", "workers", "scheduler", "variant", "runs") if k in params})
+        return cls(**{k: params[k] for k in ("seed", "workers", "scheduler", "variant", "runs_from") if k in params})
 
 
-#: Where :class:`Execution` takes trials from (see its ``runs``).
+#: Where :class:`Execution` takes trials from (see its ``runs_from``).
 RUN_SOURCES = ("simulate", "results")
 
 
@@ -256,11 +256,11 @@ def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execut
     policies = list(dict.fromkeys(policies))
     config = apply_variant(RunConfig(env=env, seed=ex.seed, radius=radius, min_radius=min_radius,
                                      perception=perception), overrides, ex.variant)
-    path, committed = _committed_results() if ex.runs == "results" else (None, None)
+    path, committed = _committed_results() if ex.runs_from == "results" else (None, None)
     object_set, object_set_hash = _object_set_identity(config, committed)
     digest = config.digest(object_set_hash)
     out = run_dir_for(config, digest)
-    if ex.runs == "results":
+    if ex.runs_from == "results":
         log = _cached_log(out, policies, n_trials)
         if log is None:
             log = _from_results(config, policies, n_trials, digest, path, committed)

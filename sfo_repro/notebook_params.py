@@ -53,9 +53,9 @@ SCHEDULER = NotebookParam("scheduler", str, optional=True, full=None)
 RESAMPLES = NotebookParam("n_resamples", int, minimum=100, full=10000, quick=500)
 #: a named modelling variant (:data:`sfo_repro.variants.VARIANTS`) of every simulation the notebook runs
 VARIANT = NotebookParam("variant", str, optional=True, full=None)
-#: where the notebook's trials come from (:class:`~sfo_repro.experiments.Execution`'s ``runs``;
+#: where the notebook's trials come from (:class:`~sfo_repro.experiments.Execution`'s ``runs_from``;
 #: ``sfo-repro reproduce --from-results`` passes "results")
-RUNS = NotebookParam("runs", str, choices=RUN_SOURCES, full="simulate")
+RUNS = NotebookParam("runs_from", str, choices=RUN_SOURCES, full="simulate")
 PHYSICAL = (NotebookParam("physical_dir", str, full=""),
             NotebookParam("example", str, choices=EXAMPLE_MODES, full="auto"),
             NotebookParam("t_pick_s", (int, float), minimum=1e-6, full=float(paper_values()["fig5_t_pick_s"])))
@@ -118,7 +118,7 @@ def start(notebook: str, **params) -> Artefacts:
 
 
 #: The notebooks that only compute statistics from runs: they never simulate
-#: (``runs="results"``: the run cache when warm, else the per-heap results), so a
+#: (``runs_from="results"``: the run cache when warm, else the per-heap results), so a
 #: lab re-running them on its own trials needs no simulator.
 STATISTICS_NOTEBOOKS = ("05_significance", "09_claims")
 
@@ -126,11 +126,11 @@ STATISTICS_NOTEBOOKS = ("05_significance", "09_claims")
 def execution(art: Artefacts):
     """The :class:`~sfo_repro.experiments.Execution` of a notebook's
     simulations, from its validated parameters (seed, workers, scheduler,
-    variant, runs; those it lacks at their defaults; ``runs="results"`` for
+    variant, runs_from; those it lacks at their defaults; ``runs_from="results"`` for
     :data:`STATISTICS_NOTEBOOKS`)."""
     import dataclasses
 
     from sfo_repro.experiments import Execution
 
     ex = Execution.of(art.params)
-    return dataclasses.replace(ex, runs="results") if art.notebook in STATISTICS_NOTEBOOKS else ex
+    return dataclasses.replace(ex, runs_from="results") if art.notebook in STATISTICS_NOTEBOOKS else ex

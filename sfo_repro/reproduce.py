@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sfo_repro.errors import UserInputError
-from sfo_repro.paths import REPO_ROOT, atomic_write_text, notebooks_dir, writable_dir
+from sfo_repro.paths import HEAP_RESULTS, REPO_ROOT, atomic_write_text, notebooks_dir, writable_dir
 
 #: The Jupyter kernel ``make install`` registers.
 KERNEL_NAME = "sfo_repro"
@@ -92,6 +92,11 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
 )
 
 
+#: The manifest's entry of the per-heap results a run of every notebook writes (:func:`export_heap_results`).
+HEAP_RESULTS_ENTRY = {HEAP_RESULTS: {"path": HEAP_RESULTS, "notebook": "sfo_repro/reproduce.py",
+                                     "title": "per-heap results of every simulated run (sfo_repro/run/results.py)"}}
+
+
 def notebook_names() -> tuple[str, ...]:
     return tuple(nb.name for nb in NOTEBOOKS)
 
@@ -123,7 +128,7 @@ def _previous_entries(manifest_path: Path, *, full: bool) -> tuple[dict, dict]:
     if full or not manifest_path.exists():
         return {}, {}
     old = json.loads(manifest_path.read_text())
-    declared = {k: v for spec in NOTEBOOKS for k, v in manifest_entries(spec).items()}
+    declared = {k: v for spec in NOTEBOOKS for k, v in manifest_entries(spec).items()} | HEAP_RESULTS_ENTRY
     entries = {a["path"]: declared[a["path"]] for a in old.get("artefacts", []) if a.get("path") in declared}
     seconds = {k: v for k, v in old.get("seconds", {}).items() if k in notebook_names()}
     return entries, seconds
@@ -166,14 +171,13 @@ def export_heap_results(out_dir: Path | str, *, quick: bool = False) -> Path:
     (:mod:`sfo_repro.run.results`) of every simulated run behind the
     notebooks' tables at their full (``quick``: quick) scale -- Tables I-III,
     the perception runs, the sensitivity variants -- read from the run cache
-    (never simulated: :class:`~sfo_repro.experiments.Execution` ``runs="results"``)."""
+    (never simulated: :class:`~sfo_repro.experiments.Execution` ``runs_from="results"``)."""
     from sfo_repro.experiments import Execution, heap_results_of, recording
-    from sfo_repro.paths import HEAP_RESULTS
     from sfo_repro.report import perception, runs, sensitivity
     from sfo_repro.run.results import write_results
 
     n = lambda stem, name="n_trials": _scale(stem, name, quick)  # noqa: E731
-    ex = Execution(seed=_scale("02_table2_simulation", "seed", quick), runs="results")
+    ex = Execution(seed=_scale("02_table2_simulation", "seed", quick), runs_from="results")
     with recording() as recorded:
         runs.table1_runs(n("01_table1_failure_taxonomy"), ex)
         runs.table2_runs(n("02_table2_simulation"), ex)
@@ -196,7 +200,7 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
 
     from_results : no notebook simulates a trial: every run comes from the
         run cache when it holds it, else from the per-heap results
-        (:func:`sfo_repro.paths.heap_results_path`; notebooks with a ``runs``
+        (:func:`sfo_repro.paths.heap_results_path`; notebooks with a ``runs_from``
         parameter get ``"results"``). Otherwise, a run of every notebook
         (no ``only``) ends by writing ``<out_dir>/heap_results.parquet``
         (:func:`export_heap_results`).
@@ -212,8 +216,8 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
     entries, timings = _previous_entries(manifest_path, full=only is None)
     for spec in tqdm(specs, desc="notebooks", unit="nb", disable=not progress):
         params = {"out_dir": str(out), **(spec.quick if quick else {}), **(extra_params or {})}
-        if from_results and any(p.name == "runs" for p in declared(spec.stem)):
-            params["runs"] = "results"
+        if from_results and any(p.name == "runs_from" for p in declared(spec.stem)):
+            params["runs_from"] = "results"
         executed = out / "notebooks" / spec.file
         t0 = time.time()
         try:
@@ -233,10 +237,10 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
         entries.update(manifest_entries(spec))
     if only is None and not from_results:
         t0 = time.time()
-        path = export_heap_results(out, quick=quick)
+        export_heap_results(out, quick=quick)
         timings["heap_results"] = round(time.time() - t0, 1)
-        entries[path.name] = {"path": path.name, "notebook": "sfo_repro/reproduce.py",
-                              "title": "per-heap results of every simulated run (sfo_repro/run/results.py)"}
+    if (out / HEAP_RESULTS).exists():  # written now, or by an earlier run of every notebook
+        entries.update(HEAP_RESULTS_ENTRY)
     if only is None:
         for stale in stale_executed_copies(out):
             stale.unlink()  # an executed copy of a notebook the map no longer has (e.g. one renumbered)

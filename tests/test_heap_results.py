@@ -104,7 +104,7 @@ def test_the_paired_bootstrap_is_the_same_from_the_cache_and_from_the_file(tiny_
 
     warm, path, _ = tiny_run
     cold = _cold(monkeypatch, tmp_path, path)
-    from_file = simulate("egad", ["markov", "swap"], 3, Execution(runs="results"))
+    from_file = simulate("egad", ["markov", "swap"], 3, Execution(runs_from="results"))
     assert not (cold / "runs").exists() and not (cold / "heaps").exists()  # nothing simulated
     pt_warm, pt_file = per_trial_table(warm), per_trial_table(from_file)
     pd.testing.assert_frame_equal(pt_file, pt_warm)
@@ -118,7 +118,7 @@ def test_the_paired_bootstrap_is_the_same_from_the_cache_and_from_the_file(tiny_
     tb = stats.comparison_table(pt_file, rng=np.random.default_rng(2), n_resamples=300)
     pd.testing.assert_frame_equal(ta, tb)
     # a prefix of the file serves fewer heaps
-    two = simulate("egad", ["swap"], 2, Execution(runs="results"))
+    two = simulate("egad", ["swap"], 2, Execution(runs_from="results"))
     assert sorted(set(two["trial"])) == [0, 1] and set(two["policy"]) == {"swap"}
 
 
@@ -128,20 +128,20 @@ def test_a_stale_file_is_refused_in_one_line_naming_the_command(tiny_run, monkey
     stale = write_results(old, tmp_path / HEAP_RESULTS)
     _cold(monkeypatch, tmp_path, stale)
     with pytest.raises(SfoReproError) as err:
-        simulate("egad", ["markov", "swap"], 3, Execution(runs="results"))
+        simulate("egad", ["markov", "swap"], 3, Execution(runs_from="results"))
     msg = str(err.value)
     assert "\n" not in msg and f"`{REGENERATE}`" in msg and f"SIM_VERSION 4, this is {SIM_VERSION}" in msg
     # more heaps than the file holds: refused too, never simulated
     _cold(monkeypatch, tmp_path, path, "cold2")
     with pytest.raises(SfoReproError, match="make reproduce"):
-        simulate("egad", ["markov", "swap"], 4, Execution(runs="results"))
+        simulate("egad", ["markov", "swap"], 4, Execution(runs_from="results"))
 
 
 def test_the_warm_cache_wins_over_the_file(tiny_run, monkeypatch):
     warm, _, cache = tiny_run
     monkeypatch.setenv("SFO_REPRO_CACHE", str(cache))
     monkeypatch.setenv("SFO_REPRO_RESULTS", str(cache / "absent.parquet"))
-    got = simulate("egad", ["markov", "swap"], 3, Execution(runs="results"))
+    got = simulate("egad", ["markov", "swap"], 3, Execution(runs_from="results"))
     pd.testing.assert_frame_equal(got, warm)
 
 

@@ -27,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--only", action="append", metavar="NAME", default=None,
                    help="run only this notebook (repeatable): " + ", ".join(nb.name for nb in NOTEBOOKS))
     p.add_argument("--from-results", action="store_true",
-                   help="simulate nothing: every run from the run cache, else from paper_figures/heap_results.parquet "
+                   help="simulate no trial: every run from the run cache, else from paper_figures/heap_results.parquet "
                         "($SFO_REPRO_RESULTS); a stale file is refused (minutes instead of about an hour)")
     p.add_argument("--cell-timeout", type=int, default=None, metavar="SECONDS", help="papermill per-cell timeout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
