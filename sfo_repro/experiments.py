@@ -9,6 +9,14 @@ simulates nothing. Heaps are shared between configurations through one
 :class:`~sfo_repro.sim.heap.HeapCache` under ``<cache>/heaps/``: a radius
 or perception run in an environment reuses the heaps of every earlier run
 there with the same seed.
+
+Runs can also come from the per-heap results (:mod:`sfo_repro.run.results`,
+``paper_figures/heap_results.parquet``) instead of the simulator:
+``Execution(runs_from="results")`` reads the cache when it holds the run, else
+the file when it holds the run's digest, and never simulates; the statistics
+notebooks always do (a lab's path needs no simulator), ``sfo-repro reproduce
+--from-results`` makes every notebook do so. :func:`recording` collects the
+runs :func:`simulate` returns, for the file.
 """
 
 from __future__ import annotations
@@ -245,11 +253,13 @@ def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execut
              radius: float = DEFAULT_RADIUS, min_radius: float | None = None, perception: str = "oracle",
              overrides: Sequence[str] | None = None):
     """The attempt log of ``n_trials`` trials of each policy in ``env``
-    (pandas DataFrame), simulating only what the cache lacks. ``execution`` :
-    seed, variant, workers, scheduler, progress. ``overrides``: ``PATH=VALUE``
-    assignments on top of the variant (:mod:`sfo_repro.variants`). A trial
-    that fails raises :class:`SfoReproError` naming it."""
-    from sfo_repro.run import RunConfig, read_run, run_experiment
+    (pandas DataFrame), simulating only what the cache lacks (with
+    ``execution.runs_from == "results"``: nothing; see :class:`Execution`).
+    ``execution`` : seed, variant, workers, scheduler, progress, runs_from.
+    ``overrides``: ``PATH=VALUE`` assignments on top of the variant
+    (:mod:`sfo_repro.variants`). A trial that fails raises
+    :class:`SfoReproError` naming it."""
+    from sfo_repro.run import RunConfig
     from sfo_repro.variants import apply_variant
 
     ex = execution

@@ -10,6 +10,8 @@
 - :mod:`~sfo_repro.run.parallel`: chunks, the kept process pool, dask.
 - :mod:`~sfo_repro.run.execute`: :func:`run_experiment`, the cache policy's
   persistent chain.
+- :mod:`~sfo_repro.run.results`: the per-heap results (one row per heap:
+  what the statistics read), their file and the attempt log rebuilt from them.
 """
 
 from sfo_repro.run.execute import RunSummary, run_experiment, run_persistent
