@@ -251,6 +251,7 @@ def export_heap_results(out_dir: Path | str, *, quick: bool = False) -> Path:
     with recording() as recorded:
         runs.table1_runs(n("01_table1_failure_taxonomy"), ex)
         runs.table2_runs(n("02_table2_simulation"), ex)
+        runs.table2_runs(n("02_table2_simulation", "plain_trials"), ex, envs=("plain",), policies=("markov",))
         runs.table3_runs(n("03_table3_circle_radius"), n("03_table3_circle_radius", "radii"), ex)
         perception.table2_perception_runs(n("07_perception"), ex)
         perception.physical_perception_runs(n("07_perception"), ex)

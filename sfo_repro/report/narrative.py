@@ -38,6 +38,7 @@ CLAIM_NOTEBOOKS = (
     (r"^III-", "03_table3_circle_radius"),
     (r"^VII-", "04_fig5_physical"),
     (r"^VI-.*-posp-deficit", "07_perception"),
+    (r"^I-plain-", "02_table2_simulation"),
 )
 
 
