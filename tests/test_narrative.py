@@ -61,6 +61,7 @@ def test_claim_sentences_and_their_count():
         "the paper gives no number, ours 5 [1, 9]; not testable (simulated example data).")
     text = narrative.claims_markdown(t, pattern=r"^II-")
     assert text.startswith("Of these 2 claims the direction verdict is: 1 reproduced, 1 inconclusive.")
+    assert narrative.verdict_summary(t.iloc[:1]).startswith("This claim's direction verdict is: 1 ")
     assert text.count("\n- ") == 2 and "VII-best-mpph" not in text
     assert text._repr_markdown_() == str(text)
     assert narrative.claims_markdown(t, pattern="^nothing") == "No claim of the paper rests on this result."

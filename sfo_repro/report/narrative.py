@@ -123,6 +123,8 @@ def verdict_summary(table: pd.DataFrame) -> str:
     """"Of N claims, the direction is reproduced for a, ..." from the ``direction`` column."""
     counts = table["direction"].value_counts()
     parts = [f"{n} {v}" for v, n in counts.items()]
+    if len(table) == 1:
+        return f"This claim's direction verdict is: {', '.join(parts)}."
     return f"Of these {len(table)} claims the direction verdict is: {', '.join(parts)}."
 
 
