@@ -24,3 +24,13 @@ class LogFormatError(SfoReproError):
     def __init__(self, problems: list[str]):
         self.problems = list(problems)
         super().__init__("\n".join(self.problems))
+
+
+class Stopped(KeyboardInterrupt):
+    """The command received ``signum`` (SIGTERM, SIGHUP): raised in the main
+    thread, like Ctrl-C's ``KeyboardInterrupt``, so the same clean-up runs
+    (the worker pool killed, finished trials kept)."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signum)

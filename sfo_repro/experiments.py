@@ -128,7 +128,7 @@ def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execut
                                      perception=perception), overrides, ex.variant)
     out = run_dir_for(config)
     summary = run_experiment(config, policies, n_trials, out, workers=ex.workers, scheduler=ex.scheduler,
-                             progress=ex.progress, heap_cache=heap_cache_dir())
+                             progress=ex.progress, heap_cache=heap_cache_dir(), keyed=True)
     if summary.errors:
         (policy, trial), err = sorted(summary.errors.items())[0]
         raise SfoReproError(f"{len(summary.errors)} trial(s) failed in {env}; first: {policy} trial {trial}: "

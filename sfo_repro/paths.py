@@ -4,7 +4,9 @@ directory."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from pathlib import Path
 
 #: The repository root (the folder holding ``pyproject.toml``).
@@ -83,3 +85,34 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     tmp.write_text(text)
     os.replace(tmp, path)
     return path
+
+
+@contextlib.contextmanager
+def file_lock(path: str | os.PathLike, waiting: str | None = None):
+    """Hold an exclusive lock on ``path`` (created, never removed) for the
+    body: the one way processes of this package take turns building a shared
+    input (an object set, a run folder). ``waiting``: a line printed on
+    stderr when another process holds the lock and this one waits for it.
+
+    An advisory ``flock``: released by the kernel when its holder exits,
+    however it exits, so a killed process never leaves a stale lock. Without
+    ``fcntl`` (Windows) the body runs unlocked.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+b") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if waiting:
+                print(waiting, file=sys.stderr, flush=True)
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)

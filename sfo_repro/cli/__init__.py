@@ -12,12 +12,13 @@ are printed as one line on stderr with exit code 2; no traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 from collections.abc import Callable
 
 from sfo_repro import __version__
-from sfo_repro.errors import LogFormatError, SfoReproError
+from sfo_repro.errors import LogFormatError, SfoReproError, Stopped
 
 #: Sub-command modules, in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -112,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        return int(args.func(args) or 0)
+        with _stop_on_signals():
+            return int(args.func(args) or 0)
     except LogFormatError as exc:
         for line in exc.problems:
             print(line, file=sys.stderr)
@@ -121,9 +123,65 @@ def main(argv: list[str] | None = None) -> int:
     except SfoReproError as exc:
         print(f"sfo-repro {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"sfo-repro {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        import signal
+
+        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        _end_children()
+        hint = getattr(args, "resume_hint", None)
+        print(f"sfo-repro {args.command}: stopped by {signal.Signals(signum).name}"
+              + (f"; {hint(args)}" if hint else ""), file=sys.stderr)
+        return 128 + signum
+
+
+#: Signals that stop a command as Ctrl-C does (SIGINT is Python's KeyboardInterrupt already):
+#: a scheduler's or ``timeout``'s SIGTERM, a closed terminal's SIGHUP.
+STOP_SIGNALS = ("SIGTERM", "SIGHUP")
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """Turn :data:`STOP_SIGNALS` into :class:`~sfo_repro.errors.Stopped` in
+    the main thread for the body (then restore the previous handlers)."""
+    import signal
+
+    def stop(signum, frame):
+        raise Stopped(signum)
+
+    saved = {}
+    for name in STOP_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            saved[sig] = signal.signal(sig, stop)
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+def _end_children(grace_s: float = 3.0) -> None:
+    """After a stop, end what this command started and has not ended itself
+    (a notebook's kernel and its workers, a dask nanny): terminate, then kill
+    after ``grace_s``. Python's resource tracker is left alone: it exits when
+    this process does."""
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil comes with dask.distributed
+        return
+    children = []
+    with contextlib.suppress(psutil.Error):
+        for child in psutil.Process().children(recursive=True):
+            with contextlib.suppress(psutil.Error):
+                if "resource_tracker" not in " ".join(child.cmdline()):
+                    children.append(child)
+    for child in children:
+        with contextlib.suppress(psutil.Error):
+            child.terminate()
+    _, alive = psutil.wait_procs(children, timeout=grace_s)
+    for child in alive:
+        with contextlib.suppress(psutil.Error):
+            child.kill()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -25,7 +25,7 @@ def register(sub) -> None:
                    help="run only this notebook (repeatable): " + ", ".join(nb.name for nb in NOTEBOOKS))
     p.add_argument("--cell-timeout", type=int, default=None, metavar="SECONDS", help="papermill per-cell timeout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, resume_hint=resume_hint)
 
 
 def run(args) -> int:
@@ -36,3 +36,11 @@ def run(args) -> int:
     print(f"{args.out}: {len(manifest['artefacts'])} artefacts listed in MANIFEST.json "
           f"({', '.join(f'{k} {v:.0f} s' for k, v in manifest['seconds'].items())})", file=sys.stderr)
     return 0
+
+
+def resume_hint(args) -> str:
+    """The line a stopped ``reproduce`` ends with (:func:`sfo_repro.cli.main`)."""
+    from sfo_repro.paths import cache_dir
+
+    return (f"finished trials are kept in {cache_dir() / 'runs'}: run the same command again to resume "
+            "(the notebooks run again and simulate only the trials still missing)")

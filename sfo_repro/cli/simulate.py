@@ -56,7 +56,7 @@ def register(sub) -> None:
                    help="generate every heap missing from --out instead of reusing (and filling) the heap cache "
                         "shared by all runs under the project's cache folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, resume_hint=resume_hint)
 
 
 def run(args) -> int:
@@ -89,6 +89,14 @@ def run(args) -> int:
         print(f"{len(summary.errors)} trial(s) failed; their tracebacks are in {summary.out_dir}/done/", file=sys.stderr)
         return 1
     return 0
+
+
+def resume_hint(args) -> str:
+    """The line a stopped ``simulate`` ends with (:func:`sfo_repro.cli.main`)."""
+    from pathlib import Path
+
+    n = sum(1 for _ in Path(args.out).glob("done/*/trial-*.json"))
+    return f"{n} finished trial(s) kept in {args.out}: run the same command again to resume"
 
 
 def _export_csv(df, path: str) -> None:

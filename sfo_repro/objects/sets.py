@@ -159,20 +159,49 @@ def load_object_set(name: str, progress: bool = True) -> ObjectSet:
     if name in _MEMO:
         return _MEMO[name]
     path = cache_path(name)
-    result = None
-    if path.exists():
-        try:
-            result = read_object_set(path)
-        except Exception as exc:  # corrupt or stale: rebuild, say so
-            print(f"sfo-repro: rebuilding object set {name!r} ({exc})", file=sys.stderr)
+    result = _read_cached(name, path, quiet=True)
     if result is None:
-        result = build_object_set(name, progress=progress)
-        try:
-            save_object_set(result, path)
-        except OSError as exc:  # a read-only cache must not stop the run
-            print(f"sfo-repro: could not cache object set {name!r} at {path}: {exc}", file=sys.stderr)
+        # one process builds, the others (a run's workers, a second command) wait and read its file
+        with _build_lock(name, path):
+            result = _read_cached(name, path)
+            if result is None:
+                result = build_object_set(name, progress=progress)
+                try:
+                    save_object_set(result, path)
+                except OSError as exc:  # a read-only cache must not stop the run
+                    print(f"sfo-repro: could not cache object set {name!r} at {path}: {exc}", file=sys.stderr)
     _MEMO[name] = result
     return result
+
+
+def _read_cached(name: str, path: Path, quiet: bool = False) -> ObjectSet | None:
+    """The cached set at ``path``, or ``None`` when it is missing or damaged
+    (then rebuilt; unless ``quiet``, one line says why)."""
+    if not path.exists():
+        return None
+    try:
+        return read_object_set(path)
+    except Exception as exc:  # truncated, corrupt or stale: rebuild, say so
+        if not quiet:
+            print(f"sfo-repro: rebuilding object set {name!r}: {path} is damaged ({type(exc).__name__}: {exc})",
+                  file=sys.stderr)
+        return None
+
+
+def _build_lock(name: str, path: Path):
+    """The lock its builder holds while building and caching set ``name``
+    (a read-only cache folder: no lock, every process builds its own)."""
+    import contextlib
+
+    from sfo_repro.paths import file_lock
+
+    lock = path.with_name(f".{path.name}.lock")
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        lock.touch()
+    except OSError:
+        return contextlib.nullcontext()
+    return file_lock(lock, waiting=f"sfo-repro: waiting for another process to build object set {name!r}")
 
 
 def _check_name(name: str) -> None:

@@ -81,10 +81,18 @@ def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str
         else:
             cluster = None
             client = Client(scheduler)
+        taken = set()
         try:
             futures = client.map(run_chunk, chunks, pure=False)
             for fut in as_completed(futures):
+                taken.add(fut.key)
                 yield fut.result()
+        except KeyboardInterrupt:  # Ctrl-C or a signal: keep what finished, then stop the cluster
+            finished = [f.result() for f in futures if f.key not in taken and f.status == "finished"]
+            client.cancel(futures)
+            for results in finished:
+                yield results
+            raise
         finally:
             client.close()
             if cluster is not None:
@@ -97,15 +105,29 @@ def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str
     from concurrent.futures import as_completed as cf_completed
     from concurrent.futures.process import BrokenProcessPool
 
+    from sfo_repro.errors import SfoReproError
+
     pool = worker_pool(workers)
     with _worker_env():  # the pool starts its processes on submit
         futures = [pool.submit(run_chunk, c) for c in chunks]
+    taken = set()
     try:
         for fut in cf_completed(futures):
+            taken.add(fut)
             yield fut.result()
-    except BrokenProcessPool:
-        close_pool()  # a worker died: the next run starts a fresh pool
+    except KeyboardInterrupt:
+        # Ctrl-C or a signal (sfo_repro.cli): keep the chunks that finished, kill the workers
+        # (their chunks are lost, a resume runs them again), then hand the finished ones over
+        finished = [f.result() for f in futures if f not in taken and f.done() and not f.cancelled()
+                    and f.exception() is None]
+        close_pool(kill=True)
+        for results in finished:
+            yield results
         raise
+    except BrokenProcessPool:
+        close_pool(kill=True)  # a worker died: the next run starts a fresh pool
+        raise SfoReproError("a worker process died (killed, or out of memory?); finished trials are kept: "
+                            "run the same command again to resume") from None
     finally:
         for fut in futures:
             fut.cancel()
@@ -130,7 +152,7 @@ def worker_pool(workers: int):
     if _POOL.get("workers") != workers:
         close_pool()
         _POOL["pool"] = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                            initializer=_ignore_interrupts)
+                                            initializer=_worker_init, initargs=(os.getpid(),))
         _POOL["workers"] = workers
         if not _POOL.get("atexit"):
             atexit.register(close_pool)
@@ -138,18 +160,44 @@ def worker_pool(workers: int):
     return _POOL["pool"]
 
 
-def _ignore_interrupts() -> None:
-    """Workers leave Ctrl-C to the main process: it cancels the run and shuts
-    the pool down (a notebook kernel's shutdown also interrupts its whole
-    process group, which would print a traceback per idle worker)."""
+#: Seconds between a worker's checks that the process that started it is alive.
+PARENT_POLL_S = 0.5
+
+
+def _worker_init(parent: int) -> None:
+    """Worker start-up. Workers leave Ctrl-C to the main process: it keeps
+    the finished chunks and kills the pool (a notebook kernel's shutdown also
+    interrupts its whole process group, which would print a traceback per
+    idle worker). And a worker exits as soon as its parent is gone: a parent
+    killed outright (SIGKILL, a crash) cannot stop its pool, and the workers
+    would otherwise wait on the task queue forever."""
     import signal
+    import threading
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(parent,), name="sfo-repro-parent-watch", daemon=True).start()
 
 
-def close_pool() -> None:
-    """Shut down the process's worker pool, if any (the next run starts a new one)."""
+def _exit_with_parent(parent: int) -> None:
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def close_pool(kill: bool = False) -> None:
+    """Shut down the process's worker pool, if any (the next run starts a new
+    one): after its running chunks finish, or at once (``kill``: the workers
+    are terminated and their chunks lost)."""
     pool = _POOL.pop("pool", None)
     _POOL.pop("workers", None)
-    if pool is not None:
-        pool.shutdown(wait=True, cancel_futures=True)
+    if pool is None:
+        return
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    if kill:
+        for proc in procs:
+            proc.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+    for proc in procs:
+        proc.join(5)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -63,22 +64,67 @@ class RunDir:
         return self.root / "done" / policy / f"trial-{trial:05d}.json"
 
     def is_done(self, policy: str, trial: int) -> bool:
-        p = self.done(policy, trial)
-        if not p.exists():
-            return False
-        return json.loads(p.read_text()).get("error") is None
+        """Whether the trial finished and its log file is sound (:meth:`state`)."""
+        return self.state(policy, trial)[0]
 
-    def check_config(self, config: RunConfig, object_set_hash: str | None) -> None:
+    def state(self, policy: str, trial: int) -> tuple[bool, str | None]:
+        """(finished and sound, what is damaged): ``(False, None)`` for a
+        trial never finished or recorded as failed, ``(False, reason)`` when
+        its files contradict each other -- its done marker unreadable, its log
+        file missing, of another size than the marker records (truncated by a
+        full disk or a copy), or without Parquet's magic bytes at both ends
+        (markers of older runs record no size). Only a few bytes are read, so
+        checking Table II's 8,000 trials stays cheap."""
+        marker = self.done(policy, trial)
+        try:
+            record = json.loads(marker.read_text())
+            failed = record.get("error") is not None
+            want = record.get("log_bytes")
+        except FileNotFoundError:
+            return False, None
+        except (OSError, ValueError, AttributeError):
+            return False, f"its done marker {marker} is unreadable"
+        if failed:
+            return False, None
+        log = self.log(policy, trial)
+        try:
+            size = log.stat().st_size
+            with open(log, "rb") as fh:
+                head = fh.read(4)
+                fh.seek(max(0, size - 4))
+                tail = fh.read(4)
+        except FileNotFoundError:
+            return False, f"its log file {log} is missing"
+        except OSError as exc:
+            return False, f"its log file {log} is unreadable ({exc.strerror or exc})"
+        if want is not None and size != want:
+            return False, f"its log file {log} has {size} bytes, its done marker records {want}"
+        if head != _PARQUET_MAGIC or tail != _PARQUET_MAGIC or size < 12:
+            return False, f"its log file {log} is not a whole Parquet file"
+        return True, None
+
+    def mark_done(self, policy: str, trial: int, end_reason: str, n_attempts: int) -> None:
+        """Record a finished trial whose log file is written (with its size, checked on resume)."""
+        _atomic_write_json(self.done(policy, trial), {"end_reason": end_reason, "error": None, "n_attempts": n_attempts,
+                                                      "log_bytes": self.log(policy, trial).stat().st_size})
+
+    def check_config(self, config: RunConfig, object_set_hash: str | None, *, keyed: bool = False) -> None:
         """Write ``run.json`` (the run's :meth:`RunConfig.describe` and its
         digest) or check that the existing one matches: a run directory never
-        mixes trials made under different settings."""
+        mixes trials made under different settings. ``keyed``: the folder is
+        named by the run's digest (the cache's run folders), so a damaged
+        ``run.json`` is rewritten (with one line) instead of refused."""
         want = {"digest": config.digest(object_set_hash), **config.describe(object_set_hash)}
         path = self.root / "run.json"
         if path.exists():
             try:
                 have = json.loads(path.read_text())
-            except ValueError:
-                raise UserInputError(f"{path}: not readable JSON; choose another --out directory") from None
+            except (OSError, ValueError):
+                if not keyed:
+                    raise UserInputError(f"{path}: not readable JSON; choose another --out directory") from None
+                print(f"sfo-repro: rewriting damaged {path}", file=sys.stderr)
+                _atomic_write_json(path, want)
+                return
             if have != want:
                 diff = sorted(_differences(have, want))
                 raise UserInputError(
@@ -103,6 +149,9 @@ def _differences(have, want, prefix: str = "") -> list[str]:
 #: The attempt log's nullable columns and their types (from :class:`Attempt`).
 _NULLABLE_TYPES = {f.name: str(f.type).split(" ")[0] for f in fields(Attempt) if "None" in str(f.type)}
 
+
+#: First and last bytes of every Parquet file.
+_PARQUET_MAGIC = b"PAR1"
 
 #: Schema-metadata key of ``log.parquet`` holding the digest of the listing it was built from.
 _SNAPSHOT_KEY = b"sfo_repro_listing"
@@ -137,7 +186,7 @@ def _log_table(out: RunDir):
         except (OSError, pa.ArrowException):
             pass  # unreadable: rebuilt below
     # a trial with no attempt is one attempt-0 row; empty files come only from older runs
-    tables = [t for t in (pq.read_table(path) for path in files) if t.num_rows]
+    tables = [t for t in (_read_trial_file(path) for path in files) if t.num_rows]
     if not tables:
         return None
     table = pa.concat_tables(tables, promote_options="default")
@@ -158,6 +207,17 @@ def _log_table(out: RunDir):
         if tmp.exists():
             tmp.unlink()
     return table
+
+
+def _read_trial_file(path: Path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise UserInputError(f"{path}: damaged trial file ({exc}); delete it and run the same simulate "
+                             f"command again to re-run that trial") from None
 
 
 def read_run(out_dir: Path | str, policies: Sequence[str] | None = None, n_trials: int | None = None):

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -181,21 +182,28 @@ class HeapCache:
                   and placement["settings_digest"] == self.settings.digest()
                   and len(placement["object_ids"]) == len(placement["poses"]))
             _poses(placement["poses"])
-        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        except FileNotFoundError:
             return None
-        return placement if ok else None
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            ok = False
+        return placement if ok else _damaged(path)
 
     def get_heap(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int) -> dict | None:
         """The cached heap of ``env`` (``Heap.to_dict()`` form), or ``None`` if absent or unreadable."""
         path, key = self.path(env, object_set_hash, seed, trial, coded=True)
         try:
             entry = json.loads(path.read_text())
-            if entry["key"] != key:
-                return None
-            heap = entry["heap"]
-        except (OSError, ValueError, KeyError, TypeError):
+            heap = entry["heap"] if entry["key"] == key else None
+        except FileNotFoundError:
             return None
-        return heap if _valid_heap_dict(heap, self.settings) else None
+        except (OSError, ValueError, KeyError, TypeError):
+            heap = None
+        return heap if heap is not None and _valid_heap_dict(heap, self.settings) else _damaged(path)
+
+
+def _damaged(path: Path) -> None:
+    """A heap-cache entry that exists but cannot be used: say so (the caller regenerates and rewrites it)."""
+    print(f"sfo-repro: regenerating damaged heap-cache entry {path}", file=sys.stderr)
 
     def put(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int, heap: dict) -> None:
         """Store a heap of ``env`` (``Heap.to_dict()`` form) and its placement, replacing entries atomically."""
