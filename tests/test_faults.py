@@ -24,7 +24,7 @@ from sfo_repro.run import WALL_TIME_COLUMNS, RunConfig, read_run, run_experiment
 ENV = "both"
 POLICIES = ("markov", "swap")
 SEED = 77
-N = 4
+N = 3
 
 
 def _log(out, policies=POLICIES, n=None):

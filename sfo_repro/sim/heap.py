@@ -200,11 +200,6 @@ class HeapCache:
             heap = None
         return heap if heap is not None and _valid_heap_dict(heap, self.settings) else _damaged(path)
 
-
-def _damaged(path: Path) -> None:
-    """A heap-cache entry that exists but cannot be used: say so (the caller regenerates and rewrites it)."""
-    print(f"sfo-repro: regenerating damaged heap-cache entry {path}", file=sys.stderr)
-
     def put(self, env: EnvSpec, object_set_hash: str | None, seed: int, trial: int, heap: dict) -> None:
         """Store a heap of ``env`` (``Heap.to_dict()`` form) and its placement, replacing entries atomically."""
         from sfo_repro.paths import atomic_write_text
@@ -214,6 +209,11 @@ def _damaged(path: Path) -> None:
             entry = {"key": key, "inputs": self.inputs(env, object_set_hash, seed, trial, coded),
                      field: heap if coded else placement_of(heap)}
             atomic_write_text(path, json.dumps(entry, sort_keys=True) + "\n")
+
+
+def _damaged(path: Path) -> None:
+    """A heap-cache entry that exists but cannot be used: say so (the caller regenerates and rewrites it)."""
+    print(f"sfo-repro: regenerating damaged heap-cache entry {path}", file=sys.stderr)
 
 
 def read_heap_dict(path: Path, settings: SimSettings = SimSettings()) -> dict | None:
