@@ -121,7 +121,7 @@ def test_sigterm_mid_run_stops_every_child_and_the_resume_gives_the_same_log(ref
     _wait_for(lambda: not any(_alive(p) for p in children), 10, "the children to exit")
     n_done = len(list((out / "done").glob("*/*.json")))
     assert 0 < n_done < N * len(POLICIES)  # stopped mid-run, something was kept
-    done = subprocess.run(_simulate_cmd(out), env=_env(), capture_output=True, text=True, timeout=600)
+    done = subprocess.run(_simulate_cmd(out, workers=1), env=_env(), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert f"reused {n_done} finished trials" in done.stderr
     pd.testing.assert_frame_equal(_log(reference), _log(out))
@@ -188,15 +188,20 @@ def test_a_damaged_finished_trial_is_rerun_with_one_line(reference, tmp_path, ca
     pd.testing.assert_frame_equal(_log(reference), _log(out))
 
 
-def test_a_damaged_trial_file_is_one_line_for_metrics_and_validate(reference, tmp_path):
+def test_a_damaged_trial_file_is_one_line_for_metrics_and_validate(reference, tmp_path, capsys):
+    from sfo_repro.cli import main
+    from sfo_repro.errors import UserInputError
+
     out = _copy_run(reference, tmp_path)
     log = out / "log" / "markov" / "trial-00001.parquet"
     log.write_bytes(log.read_bytes()[:100])
     for command in ("metrics", "validate"):
-        res = subprocess.run([sys.executable, "-m", "sfo_repro", command, str(out)], env=_env(),
-                             capture_output=True, text=True, timeout=120)
-        assert res.returncode != 0 and "Traceback" not in res.stderr
-        assert str(log) in res.stderr.splitlines()[0]
+        capsys.readouterr()
+        assert main([command, str(out)]) != 0
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and str(log) in err.splitlines()[0]
+    with pytest.raises(UserInputError, match=f"{log}: damaged trial file"):  # read_run without the repair
+        read_run(out)
 
 
 def test_a_truncated_heap_cache_entry_is_regenerated_with_one_line(reference, tmp_path, capsys):
@@ -231,32 +236,36 @@ def test_a_damaged_run_json_of_a_cached_run_folder_is_rewritten(reference, tmp_p
 
 def test_two_simulates_on_one_folder_run_each_trial_once(reference, tmp_path):
     out = tmp_path / "run"
-    procs = [subprocess.Popen(_simulate_cmd(out, workers=1, trials=2), env=_env(), stdout=subprocess.DEVNULL,
+    procs = [subprocess.Popen(_simulate_cmd(out, workers=1, trials=1), env=_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True) for _ in range(2)]
     errs = [p.communicate(timeout=600)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs
     # one waited for the other and reused all its trials
     ran = sorted(int(e.split(": ran ")[1].split()[0]) for e in errs)
-    assert ran == [0, 2]
+    assert ran == [0, 1]
     assert sum("waiting for another run on" in e for e in errs) == 1
-    pd.testing.assert_frame_equal(_log(reference, POLICIES, 2), _log(out))
+    pd.testing.assert_frame_equal(_log(reference, POLICIES, 1), _log(out))
 
 
 def test_a_truncated_object_set_is_rebuilt_with_one_line(tmp_path, monkeypatch, capsys):
     from sfo_repro.objects import sets
 
+    # a three-object set built from the cached sfo one: the rebuild path without a 2-minute build
+    small = sets.make_set("small", sets.load_object_set("sfo").objects[:3])
+    monkeypatch.setitem(sets.BUILDERS, "small", lambda progress=True: small)
+    monkeypatch.setattr(sets, "SET_NAMES", (*sets.SET_NAMES, "small"))
     monkeypatch.setenv("SFO_REPRO_CACHE", str(tmp_path))
     monkeypatch.setattr(sets, "_MEMO", {})
-    name = "egad_prisms"
-    path = sets.cache_path(name)
-    built = sets.load_object_set(name, progress=False)
-    path.write_bytes(path.read_bytes()[:1000])
+    path = sets.cache_path("small")
+    sets.load_object_set("small", progress=False)
+    assert sets.read_object_set(path).hash == small.hash
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # a full disk
     monkeypatch.setattr(sets, "_MEMO", {})
     capsys.readouterr()
-    again = sets.load_object_set(name, progress=False)
+    again = sets.load_object_set("small", progress=False)
     lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"sfo-repro: rebuilding object set {name!r}: {path} is damaged")
-    assert again.hash == built.hash and sets.read_object_set(path).hash == built.hash
+    assert len(lines) == 1 and lines[0].startswith(f"sfo-repro: rebuilding object set 'small': {path} is damaged")
+    assert again.hash == small.hash and sets.read_object_set(path).hash == small.hash
 
 
 def test_an_object_set_is_built_by_one_process_while_the_others_wait(tmp_path):

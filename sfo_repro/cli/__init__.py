@@ -114,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         with _stop_on_signals():
-            return int(args.func(args) or 0)
+            try:
+                return int(args.func(args) or 0)
+            except KeyboardInterrupt as exc:  # inside: a second signal is ignored while this cleans up
+                return _stopped(args, exc)
     except LogFormatError as exc:
         for line in exc.problems:
             print(line, file=sys.stderr)
@@ -123,32 +126,44 @@ def main(argv: list[str] | None = None) -> int:
     except SfoReproError as exc:
         print(f"sfo-repro {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as exc:
-        import signal
-
-        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
-        _end_children()
-        hint = getattr(args, "resume_hint", None)
-        print(f"sfo-repro {args.command}: stopped by {signal.Signals(signum).name}"
-              + (f"; {hint(args)}" if hint else ""), file=sys.stderr)
-        return 128 + signum
 
 
-#: Signals that stop a command as Ctrl-C does (SIGINT is Python's KeyboardInterrupt already):
-#: a scheduler's or ``timeout``'s SIGTERM, a closed terminal's SIGHUP.
-STOP_SIGNALS = ("SIGTERM", "SIGHUP")
+def _stopped(args, exc: KeyboardInterrupt) -> int:
+    """A command stopped by Ctrl-C or a signal: end its children, say how to resume, 128 + signal."""
+    import signal
+
+    signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+    _end_children()
+    hint = getattr(args, "resume_hint", None)
+    print(f"sfo-repro {args.command}: stopped by {signal.Signals(signum).name}"
+          + (f"; {hint(args)}" if hint else ""), file=sys.stderr)
+    return 128 + signum
+
+
+#: Signals that stop a command: Ctrl-C, a scheduler's or ``timeout``'s SIGTERM, a closed terminal's SIGHUP.
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 
 
 @contextlib.contextmanager
 def _stop_on_signals():
     """Turn :data:`STOP_SIGNALS` into :class:`~sfo_repro.errors.Stopped` in
-    the main thread for the body (then restore the previous handlers)."""
+    the main thread for the body (then restore the previous handlers). The
+    first one stops the command; later ones are ignored, so that its
+    clean-up (the pool killed, finished trials written; bounded by a few
+    seconds) is not cut short and no traceback is printed."""
     import signal
 
     def stop(signum, frame):
+        for sig in saved:
+            signal.signal(sig, signal.SIG_IGN)
         raise Stopped(signum)
 
+    import threading
+
     saved = {}
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield
+        return
     for name in STOP_SIGNALS:
         sig = getattr(signal, name, None)
         if sig is not None:
