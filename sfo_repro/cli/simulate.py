@@ -95,7 +95,10 @@ def resume_hint(args) -> str:
     """The line a stopped ``simulate`` ends with (:func:`sfo_repro.cli.main`)."""
     from pathlib import Path
 
-    n = sum(1 for _ in Path(args.out).glob("done/*/trial-*.json"))
+    from sfo_repro.run import RunDir
+
+    out = RunDir(Path(args.out))
+    n = sum(out.is_done(m.parent.name, int(m.stem.removeprefix("trial-"))) for m in out.root.glob("done/*/trial-*.json"))
     return f"{n} finished trial(s) kept in {args.out}: run the same command again to resume"
 
 

@@ -81,7 +81,7 @@ def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str
         else:
             cluster = None
             client = Client(scheduler)
-        taken = set()
+        taken, futures = set(), []
         try:
             futures = client.map(run_chunk, chunks, pure=False)
             for fut in as_completed(futures):
