@@ -27,9 +27,10 @@ class LogFormatError(SfoReproError):
 
 
 class Stopped(KeyboardInterrupt):
-    """The command received ``signum`` (SIGTERM, SIGHUP): raised in the main
-    thread, like Ctrl-C's ``KeyboardInterrupt``, so the same clean-up runs
-    (the worker pool killed, finished trials kept)."""
+    """The command received ``signum`` (SIGINT, SIGTERM, SIGHUP;
+    :data:`sfo_repro.cli.STOP_SIGNALS`): raised in the main thread as a
+    ``KeyboardInterrupt``, so code that cleans up after Ctrl-C does so after
+    any of them (the worker pool killed, finished trials kept)."""
 
     def __init__(self, signum: int):
         self.signum = signum
