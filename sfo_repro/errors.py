@@ -24,3 +24,14 @@ class LogFormatError(SfoReproError):
     def __init__(self, problems: list[str]):
         self.problems = list(problems)
         super().__init__("\n".join(self.problems))
+
+
+class Stopped(KeyboardInterrupt):
+    """The command received ``signum`` (SIGINT, SIGTERM, SIGHUP;
+    :data:`sfo_repro.cli.STOP_SIGNALS`): raised in the main thread as a
+    ``KeyboardInterrupt``, so code that cleans up after Ctrl-C does so after
+    any of them (the worker pool killed, finished trials kept)."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signum)

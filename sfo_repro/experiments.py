@@ -291,7 +291,7 @@ def _simulate(config: "RunConfig", policies: list[str], n_trials: int, out: Path
 
     env = config.env
     summary = run_experiment(config, policies, n_trials, out, workers=ex.workers, scheduler=ex.scheduler,
-                             progress=ex.progress, heap_cache=heap_cache_dir())
+                             progress=ex.progress, heap_cache=heap_cache_dir(), keyed=True)
     if summary.errors:
         (policy, trial), err = sorted(summary.errors.items())[0]
         raise SfoReproError(f"{len(summary.errors)} trial(s) failed in {env}; first: {policy} trial {trial}: "
