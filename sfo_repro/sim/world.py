@@ -81,10 +81,11 @@ MAX_SLOTS = 30
 LOCATOR_CACHE_SIZE = 2 * MAX_SLOTS
 
 
-def _obj_text(model: ObjectModel) -> str:
+def _obj_text(parts) -> str:
+    """Wavefront OBJ text of ``parts`` (``(vertices, faces)`` pairs), one ``o`` object each."""
     lines = []
     offset = 1
-    for k, (verts, faces) in enumerate(model.parts):
+    for k, (verts, faces) in enumerate(parts):
         lines.append(f"o part{k}")
         lines.extend(f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in np.asarray(verts, dtype=np.float64))
         lines.extend(f"f {i + offset} {j + offset} {m + offset}" for i, j, m in np.asarray(faces, dtype=np.int64))
@@ -210,28 +211,23 @@ class Simulator:
         return uid
 
     def _obj_file(self, model: ObjectModel) -> str:
-        path = self._obj_files.get(model)
-        if path is None:
-            text = _obj_text(model)
-            path = f"{self._tmp}/{hashlib.sha1(text.encode()).hexdigest()}.obj"
-            if not os.path.exists(path):
-                with open(path, "w") as fh:
-                    fh.write(text)
-            self._obj_files[model] = path
-        return path
+        """An OBJ file of ``model``'s convex parts (one object per part: pybullet's compound)."""
+        return self._written(self._obj_files, model, model.parts, "")
 
     def _mesh_file(self, model: ObjectModel) -> str:
         """An OBJ file of ``model``'s own mesh (``vertices``, ``faces``)."""
-        path = self._mesh_files.get(model)
+        return self._written(self._mesh_files, model, [(model.vertices, model.faces)], "mesh-")
+
+    def _written(self, files, model: ObjectModel, parts, prefix: str) -> str:
+        """The OBJ file of ``parts``, written once per content (named by its hash) and remembered per model."""
+        path = files.get(model)
         if path is None:
-            v = np.asarray(model.vertices, dtype=np.float64)
-            text = "\n".join([*(f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in v),
-                              *(f"f {i + 1} {j + 1} {k + 1}" for i, j, k in np.asarray(model.faces, dtype=np.int64))]) + "\n"
-            path = f"{self._tmp}/mesh-{hashlib.sha1(text.encode()).hexdigest()}.obj"
+            text = _obj_text(parts)
+            path = f"{self._tmp}/{prefix}{hashlib.sha1(text.encode()).hexdigest()}.obj"
             if not os.path.exists(path):
                 with open(path, "w") as fh:
                     fh.write(text)
-            self._mesh_files[model] = path
+            files[model] = path
         return path
 
     def spawn(self, model: ObjectModel, position, orientation, group_bit: int) -> int:
