@@ -569,3 +569,26 @@ def test_cli_evolve_zero_generations_writes_an_empty_choice(tmp_path, capsys):
     assert main(["objects", "evolve", "--generations", "0", "--seed", "7", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "seed" in err
+
+
+def test_an_identical_mesh_never_enters_the_pool_twice():
+    d = np.eye(4)
+    first = [dict(_rec((0, i), i, 0, d[i]), mesh_digest=f"m{i}") for i in range(3)]
+    # the same mesh as record (0, 0) from another genome: its D2 (own stream) differs a little
+    twin_now = dict(_rec((0, 3), 0, 0, [0.9, 0.1, 0, 0]), mesh_digest="m0")
+    pool = evolve.update_pool([], first + [twin_now])
+    assert sorted(tuple(r["key"]) for r in pool) == [(0, 0), (0, 1), (0, 2)]
+    twin_later = dict(_rec((1, 0), 5, 0, [0, 0, 0.2, 0.8]), mesh_digest="m2")
+    new = dict(_rec((1, 1), 5, 0, [0, 0, 0, 1]), mesh_digest="m9")
+    out = evolve.update_pool(pool, [twin_later, new])
+    keys = sorted(tuple(r["key"]) for r in out)
+    assert (1, 0) not in keys and (1, 1) in keys
+    # records without a digest (the shipped genome file's) are taken as distinct, as before
+    plain = evolve.update_pool([], [_rec((0, 0), 0, 0, d[0]), _rec((0, 1), 0, 0, d[0])])
+    assert len(plain) == 2
+
+
+def test_mesh_digest_is_equal_for_equal_meshes_only():
+    m = trimesh.creation.box(extents=[0.05] * 3)
+    assert evolve.mesh_digest(m.vertices, m.faces) == evolve.mesh_digest(m.vertices.copy(), m.faces.copy())
+    assert evolve.mesh_digest(m.vertices * 1.001, m.faces) != evolve.mesh_digest(m.vertices, m.faces)

@@ -13,7 +13,10 @@ One generation, as EGAD runs it:
    diversity: the mean distance to its ``neighbours`` (10) nearest meshes in
    the pool as the pool stood before this generation (1 if the pool is
    empty);
-3. a mesh with diversity > ``div_threshold`` (0) enters its cell
+3. a mesh with diversity > ``div_threshold`` (0), and not identical to a
+   pool member or to a mesh admitted earlier in the generation
+   (:func:`mesh_digest`; the search that made the shipped genomes had no such
+   check, so its 100 objects hold 96 distinct meshes), enters its cell
    ``(complexity cell, difficulty cell)`` if the cell is empty or its
    diversity is at least the cell's lowest; then, while some cell holds
    more than ``cell_size`` (4), diversities are recomputed over the whole
@@ -108,6 +111,17 @@ def descriptor_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return 0.5 * np.abs(np.asarray(a)[..., None, :] - np.asarray(b)[None, ...]).sum(-1)
 
 
+def mesh_digest(vertices, faces) -> str:
+    """SHA-1 of a mesh's vertices (rounded to 1e-9 m) and faces: equal for two
+    genomes whose CPPNs give the same voxels (a saturated network fills the
+    grid alike), which the D2 descriptor, sampled with each genome's own
+    stream, cannot tell apart from near neighbours."""
+    import hashlib
+
+    v = np.round(np.asarray(vertices, np.float64), 9) + 0.0  # -0.0 -> 0.0
+    return hashlib.sha1(v.tobytes() + np.asarray(faces, np.int64).tobytes()).hexdigest()
+
+
 def evaluate(genome, genome_config, inputs, seed: int, generation: int, index: int) -> dict | None:
     """One genome's record, or ``None`` if EGAD would drop it (no mesh, or no
     grasp found)."""
@@ -127,6 +141,7 @@ def evaluate(genome, genome_config, inputs, seed: int, generation: int, index: i
         "complexity": h, "complexity_cell": geometry.complexity_level(h),
         "q75": d.q75, "difficulty_score": d.score, "difficulty_cell": d.cell, "n_grasps": d.n_grasps,
         "d2": d2_descriptor(v, f, mesh_rng(seed, generation, index, 1)).tolist(),
+        "mesh_digest": mesh_digest(v, f),
         "genome": cppn.genome_to_dict(genome),
         "diversity": 0.0,
     }
@@ -172,9 +187,15 @@ def update_pool(pool: list[dict], new: list[dict], settings: SearchSettings = SE
     cells: dict[tuple, list[dict]] = {}
     for r in pool:
         cells.setdefault((r["complexity_cell"], r["difficulty_cell"]), []).append(r)
+    seen = {r["mesh_digest"] for r in pool if r.get("mesh_digest")}
     for r in new:
         if not r["diversity"] > settings.div_threshold:
             continue
+        digest = r.get("mesh_digest")
+        if digest is not None and digest in seen:
+            continue  # the very mesh of a pool member, or of one admitted just before: not a new shape
+        if digest is not None:
+            seen.add(digest)
         c = (r["complexity_cell"], r["difficulty_cell"])
         if c not in cells:
             cells[c] = [r]
