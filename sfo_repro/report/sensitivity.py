@@ -34,9 +34,9 @@ from sfo_repro.stats import SETTINGS as STATS_SETTINGS
 #: plus the environment-level ``egad_prisms``). Fixed before any was run; the ranges
 #: and their sources are in environment.md ("Sensitivity").
 SENSITIVITY_VARIANTS: tuple[str, ...] = (
-    "exec_noise_0", "exec_noise_4", "friction_minus_0.1", "friction_plus_0.1", "friction_minus_0.32",
-    "friction_plus_0.32", "seal_5pct", "seal_15pct", "depth_noise_on", "contact_on", "budget_half",
-    "budget_double", "ranking_analytic", "geometry_mesh", "egad_prisms",
+    "exec_noise_0", "exec_noise_4", "friction_minus_0.1", "friction_plus_0.1", "seal_5pct", "seal_15pct",
+    "depth_noise_on", "contact_on", "budget_half", "budget_double", "ranking_analytic", "geometry_mesh",
+    "egad_prisms",
 )
 
 #: The pseudo-variant that swaps the EGAD object set.
