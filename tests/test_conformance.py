@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -99,12 +100,17 @@ def test_markov_state_stays_empty_through_a_trial(worlds):
 
 
 def test_every_notebook_writes_exactly_its_declared_artefacts(quick_run):
+    from sfo_repro.paths import HEAP_RESULTS
     from sfo_repro.reproduce import NOTEBOOKS
 
     out, manifest = quick_run
     declared = {a for spec in NOTEBOOKS for a in spec.artefacts}
     written = {p.name for p in out.iterdir() if p.is_file() and not p.name.endswith(".provenance.json")
                and p.name != "MANIFEST.json"}
-    assert written == declared
+    # every notebook's own artefacts, and the per-heap results the run of every notebook ends with
+    assert written == declared | {HEAP_RESULTS}
     listed = {a["path"] for a in manifest["artefacts"]}
-    assert listed == declared | {f"notebooks/{spec.file}" for spec in NOTEBOOKS}
+    executed = {f"notebooks/{spec.file}" for spec in NOTEBOOKS}
+    html = {f"notebooks/{Path(spec.file).with_suffix('.html').name}" for spec in NOTEBOOKS}
+    assert listed == declared | executed | html | {HEAP_RESULTS}
+    assert all((out / p).is_file() for p in executed | html)

@@ -192,12 +192,14 @@ def test_statistics_from_the_results_are_the_statistics_of_the_simulation(quick_
     figs = tmp_path / "figs"
     env = {**os.environ, "SFO_REPRO_CACHE": str(cold), "SFO_REPRO_RESULTS": str(out / HEAP_RESULTS)}
     res = subprocess.run([SFO, "reproduce", "--from-results", "--quick", "--out", str(figs), "--no-progress",
-                          "--only", "table2", "--only", "table3", "--only", "significance", "--only", "claims"],
+                          "--only", "table2", "--only", "table3", "--only", "significance", "--only", "sensitivity",
+                          "--only", "claims"],
                          env=env, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     assert not (cold / "runs").exists()
+    # claims read notebook 08's sensitivity_long.csv (robustness): 08 runs from the results too
     for name in ("table2.csv", "table2_end_reasons.csv", "table3.csv", "table3_correlation.csv",
-                 "significance.csv", "power.csv", "claims.csv"):
+                 "significance.csv", "power.csv", "sensitivity_long.csv", "claims.csv"):
         assert (figs / name).read_bytes() == (out / name).read_bytes(), name
 
 
