@@ -348,3 +348,11 @@ def test_papermills_record_is_made_relative_to_the_repository(tmp_path):
     record = nbformat.read(path, as_version=4).metadata["papermill"]
     assert record == {"input_path": "notebooks/x.ipynb", "output_path": "paper_figures/notebooks/x.ipynb",
                       "parameters": {"out_dir": "paper_figures"}}
+
+
+@pytest.mark.parametrize("spec", NOTEBOOKS, ids=lambda s: s.name)
+def test_notebook_is_valid_for_its_declared_format(spec):
+    """A cell an editor added with the fields of a newer minor format (cell ids in a 4.4 notebook) makes
+    nbformat log an error in every run; the notebook must validate as it declares itself."""
+    nb = nbformat.read(str(REPO_ROOT / "notebooks" / spec.file), as_version=nbformat.NO_CONVERT)
+    nbformat.validate(nb)
