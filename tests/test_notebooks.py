@@ -356,3 +356,20 @@ def test_notebook_is_valid_for_its_declared_format(spec):
     nbformat log an error in every run; the notebook must validate as it declares itself."""
     nb = nbformat.read(str(REPO_ROOT / "notebooks" / spec.file), as_version=nbformat.NO_CONVERT)
     nbformat.validate(nb)
+
+
+@pytest.mark.parametrize("spec", NOTEBOOKS, ids=lambda s: s.name)
+def test_committed_executed_notebook_names_no_machine_path(spec):
+    """The executed copy in paper_figures/ records where it came from relative to the repository: papermill's
+    record and parameters hold no absolute path, and no output names a home, work or temp folder."""
+    import os
+    import re
+
+    path = REPO_ROOT / "paper_figures" / "notebooks" / spec.file
+    nb = nbformat.read(str(path), as_version=nbformat.NO_CONVERT)
+    record = nb.metadata.get("papermill", {})
+    values = [record.get("input_path"), record.get("output_path"), *record.get("parameters", {}).values()]
+    assert not [v for v in values if isinstance(v, str) and os.path.isabs(v)], spec.file
+    text = path.read_text()
+    assert str(REPO_ROOT.resolve()) not in text
+    assert not re.search(r"(?<![\w.])/(?:work|home|root|tmp|Users|mnt)/", text), spec.file
