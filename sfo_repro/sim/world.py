@@ -697,6 +697,7 @@ class MeshRays:
         self._shapes: "weakref.WeakKeyDictionary[ObjectModel, int]" = weakref.WeakKeyDictionary()
         self._body: dict[tuple[int, ObjectModel], int] = {}  # (slot, model) -> body uid here
         self._slot: dict[int, int] = {}  # body uid here -> slot
+        self._synced: int | None = None  # sim.version the bodies here were last placed at
         sim._build_bin(self._client)
 
     def close(self) -> None:
@@ -704,6 +705,8 @@ class MeshRays:
 
     def _sync(self) -> None:
         sim, c = self._sim, self._client
+        if self._synced == sim.version:
+            return  # nothing moved, spawned or left since (every world change bumps the version)
         live = {(k, sim._slot_model[k]): uid for k, uid in sim._slot_uid.items()}
         for key in [k for k in self._body if k not in live]:
             uid = self._body.pop(key)
@@ -725,6 +728,7 @@ class MeshRays:
             p.setCollisionFilterGroupMask(uid, -1, 1 << (slot + 1), -1, physicsClientId=c)
             self._body[key] = uid
             self._slot[uid] = slot
+        self._synced = sim.version
 
     def cast(self, starts: np.ndarray, ends: np.ndarray, slot: int | None = None) -> RayHits:
         """As :meth:`Simulator.cast_rays`, on the meshes."""
