@@ -570,14 +570,12 @@ def test_the_mesh_world_follows_picks_and_poses(mesh_sim):
 
 def test_the_camera_renders_the_mesh_in_the_mesh_world(sim, mesh_sim):
     model, ext = _parts_wider_than_mesh(), (0.07, 0.03, 0.04)
-    depths = {}
+    seen = {}
     for name, s in (("parts", sim), ("mesh", mesh_sim)):
         load(s, [(model, on_floor(ext), None)])
-        obs = s.observe()
-        depths[name] = obs
-    # the pixel seeing world (0.027, 0): the part's top under parts, the floor under mesh
-    seg_parts, seg_mesh = depths["parts"].segmentation, depths["mesh"].segmentation
-    assert (seg_parts == 0).sum() > 1.8 * (seg_mesh == 0).sum() > 0
+        seen[name] = (s.observe().segmentation == 0).sum()
+    # the object covers the 7 cm part's pixels under parts, the 3 cm mesh's (7/3 fewer) under mesh
+    assert seen["parts"] > 1.8 * seen["mesh"] > 0
 
 
 def test_geometry_parts_keeps_every_digest():

@@ -440,12 +440,12 @@ class Simulator:
     def cast_rays(self, starts: np.ndarray, ends: np.ndarray, slot: int | None = None) -> RayHits:
         """First hit of each ray from ``starts`` to ``ends`` ((n, 3) metres);
         ``slot`` restricts the rays to that object."""
-        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
-        ends = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
         if self._mesh_truth:
             if self._mesh_rays is None:
                 self._mesh_rays = MeshRays(self)
             return self._mesh_rays.cast(starts, ends, slot)
+        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        ends = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
         mask = -1 if slot is None else 1 << (slot + 1)
         res = p.rayTestBatch(starts.tolist(), ends.tolist(), collisionFilterMask=mask, physicsClientId=self._client)
         return _ray_hits(res, ends, self._uid_slot)
@@ -732,6 +732,8 @@ class MeshRays:
 
     def cast(self, starts: np.ndarray, ends: np.ndarray, slot: int | None = None) -> RayHits:
         """As :meth:`Simulator.cast_rays`, on the meshes."""
+        starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        ends = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
         self._sync()
         mask = -1 if slot is None else 1 << (slot + 1)
         res = p.rayTestBatch(starts.tolist(), ends.tolist(), collisionFilterMask=mask, physicsClientId=self._client)

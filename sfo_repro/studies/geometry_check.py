@@ -70,9 +70,7 @@ class _MeshScene:
         self._sim, self._rays = sim, rays
 
     def cast_rays(self, starts, ends, slot=None):
-        import numpy as np
-
-        return self._rays.cast(np.asarray(starts, float).reshape(-1, 3), np.asarray(ends, float).reshape(-1, 3), slot)
+        return self._rays.cast(starts, ends, slot)
 
     def __getattr__(self, name):
         return getattr(self._sim, name)
