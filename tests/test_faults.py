@@ -290,3 +290,21 @@ def test_an_object_set_is_built_by_one_process_while_the_others_wait(tmp_path):
     assert proc.returncode == 0, err
     assert out.strip() == sets.load_object_set("sfo").hash
     assert "building" not in err  # no build of its own
+
+
+def test_a_cold_kernel_cache_is_compiled_by_one_worker_while_the_other_waits(tmp_path):
+    """With no compiled planner kernel on disk, 2 workers of one run compile
+    each kernel signature once (the first worker under the lock, the second
+    loads its files), and the warm-up reaches every kernel a trial calls:
+    numba reports each cache file saved exactly once."""
+    from sfo_repro.planner.warmup import kernel_dispatchers
+
+    env = {**_env(), "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "NUMBA_DEBUG_CACHE": "1"}
+    cmd = _simulate_cmd(tmp_path / "run", workers=2, trials=2)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    saved = [line.split("data saved to ", 1)[1] for line in proc.stdout.splitlines() if "data saved to " in line]
+    assert saved and len(saved) == len(set(saved)), sorted(saved)
+    kernels = {d.py_func.__name__ for d in kernel_dispatchers()}
+    compiled = {Path(s.strip("'")).name.split(".")[1].split("-")[0] for s in saved}
+    assert compiled == kernels

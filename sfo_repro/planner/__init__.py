@@ -10,7 +10,8 @@ search), :mod:`~sfo_repro.planner.settings` (every constant),
 :mod:`~sfo_repro.planner.suction` and :mod:`~sfo_repro.planner.jaw` (the
 qualities), :mod:`~sfo_repro.planner.calibration` (the probability scale),
 :mod:`~sfo_repro.planner.gqcnn` (the grasp-quality network, not the default),
-:mod:`~sfo_repro.planner.core` (:func:`plan`), :mod:`~sfo_repro.studies.calibrate`
+:mod:`~sfo_repro.planner.core` (:func:`plan`), :mod:`~sfo_repro.planner.warmup`
+(compiling the kernels before a run's workers plan), :mod:`~sfo_repro.studies.calibrate`
 (refitting the scale in the simulator). No module imports
 one later in that list, not even for types.
 """

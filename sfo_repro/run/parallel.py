@@ -56,12 +56,25 @@ WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THRE
 @contextlib.contextmanager
 def _worker_env():
     """Processes started inside inherit :data:`WORKER_ENV` (this process's
-    environment is restored on exit; its own BLAS is already loaded)."""
+    environment is restored on exit; its own BLAS is already loaded), and
+    start with Ctrl-C ignored: an ignored signal stays ignored across the
+    spawn's ``exec``, and Python then installs no ``KeyboardInterrupt``
+    handler, so a Ctrl-C (or a notebook kernel's shutdown, which interrupts
+    its whole process group) that reaches a worker still importing the
+    package prints no traceback; :func:`_worker_init` keeps it ignored. This
+    process's own handler is restored on exit."""
+    import signal
+    import threading
+
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     os.environ.update(WORKER_ENV)
+    main = threading.current_thread() is threading.main_thread()
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
         yield
     finally:
+        if main:
+            signal.signal(signal.SIGINT, handler)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
@@ -170,12 +183,31 @@ def _worker_init(parent: int) -> None:
     interrupts its whole process group, which would print a traceback per
     idle worker). And a worker exits as soon as its parent is gone: a parent
     killed outright (SIGKILL, a crash) cannot stop its pool, and the workers
-    would otherwise wait on the task queue forever."""
+    would otherwise wait on the task queue forever. Last, the planner's
+    kernels are loaded, or compiled by one worker while the others wait
+    (:func:`_compile_kernels`)."""
     import signal
     import threading
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, args=(parent,), name="sfo-repro-parent-watch", daemon=True).start()
+    _compile_kernels()
+
+
+def _compile_kernels() -> None:
+    """The planner's kernels, compiled by one worker while the others wait
+    (:func:`sfo_repro.planner.warmup.compile_kernels`), before the first
+    chunk. A failure here is left to the first trial, which reports it."""
+    import numba
+
+    if numba.config.DISABLE_JIT:
+        return
+    from sfo_repro.planner.warmup import compile_kernels
+
+    try:
+        compile_kernels()
+    except Exception:  # noqa: BLE001 - the trial that needs the kernel raises it with context
+        pass
 
 
 def _exit_with_parent(parent: int) -> None:
