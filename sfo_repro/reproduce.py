@@ -214,20 +214,30 @@ def write_html(executed: Path) -> Path:
     return html
 
 
+#: Python's warning filter for the kernels: a kernel ended by a stop (Ctrl-C, SIGTERM) leaves its
+#: worker pool's semaphores to its resource tracker, which unlinks them and then warns, on the
+#: user's terminal, that they "appear to be leaked"; only that message is silenced.
+KERNEL_WARNINGS = "ignore:resource_tracker:UserWarning"
+
+
 @contextlib.contextmanager
 def _kernel_environment():
-    """Every progress bar off in the kernels started meanwhile (they inherit this process's environment)."""
+    """Every progress bar off in the kernels started meanwhile (they inherit
+    this process's environment), and :data:`KERNEL_WARNINGS` added to their
+    warning filters."""
     from sfo_repro.progress import ENV
 
-    before = os.environ.get(ENV)
+    saved = {k: os.environ.get(k) for k in (ENV, "PYTHONWARNINGS")}
     os.environ[ENV] = "0"
+    os.environ["PYTHONWARNINGS"] = ",".join(w for w in (saved["PYTHONWARNINGS"], KERNEL_WARNINGS) if w)
     try:
         yield
     finally:
-        if before is None:
-            os.environ.pop(ENV, None)
-        else:
-            os.environ[ENV] = before
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _scale(stem: str, name: str, quick: bool):

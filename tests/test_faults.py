@@ -308,3 +308,26 @@ def test_a_cold_kernel_cache_is_compiled_by_one_worker_while_the_other_waits(tmp
     kernels = {d.py_func.__name__ for d in kernel_dispatchers()}
     compiled = {Path(s.strip("'")).name.split(".")[1].split("-")[0] for s in saved}
     assert compiled == kernels
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="counts processes through /proc")
+def test_sigterm_during_reproduce_ends_its_kernel_and_workers_without_a_traceback(tmp_path):
+    """``reproduce`` stopped while a notebook's kernel runs its workers: the
+    kernel is ended at the signal (before papermill closes its sockets, which
+    made the kernel log a ZMQ traceback), its workers follow, one line says
+    how to resume, exit 143."""
+    cmd = [sys.executable, "-m", "sfo_repro", "reproduce", "--quick", "--out", str(tmp_path / "figures")]
+    env = {**_env(), "SFO_REPRO_CACHE": str(tmp_path / "cache")}
+    shutil.copytree(cache_dir() / "objects", tmp_path / "cache" / "objects")  # built already: start simulating at once
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:  # the kernel, its pool's 2 workers and their resource tracker
+        _wait_for(lambda: len(_descendants(proc.pid)) >= 4 or proc.poll() is not None, 300, "the kernel's workers")
+        children = _descendants(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "Traceback" not in err and "stopped by SIGTERM" in err.strip().splitlines()[-1], err
+    _wait_for(lambda: not any(_alive(p) for p in children), 10, "the kernel and its workers to exit")

@@ -157,6 +157,7 @@ def _stop_on_signals():
     def stop(signum, frame):
         for sig in saved:
             signal.signal(sig, signal.SIG_IGN)
+        _end_children(kernels_only=True)
         raise Stopped(signum)
 
     import threading
@@ -176,20 +177,24 @@ def _stop_on_signals():
             signal.signal(sig, handler)
 
 
-def _end_children(grace_s: float = 3.0) -> None:
+def _end_children(grace_s: float = 3.0, kernels_only: bool = False) -> None:
     """After a stop, end what this command started and has not ended itself
     (a notebook's kernel and its workers, a dask nanny): terminate, then kill
     after ``grace_s``. Python's resource tracker is left alone: it exits when
-    this process does."""
+    this process does. ``kernels_only``: just the notebook kernels, at the
+    signal itself, before papermill closes its side of their sockets (a
+    kernel still running a cell would then log a ZMQ traceback as it replies);
+    the kernel's workers follow their parent within half a second."""
     try:
         import psutil
     except ImportError:  # pragma: no cover - psutil comes with dask.distributed
         return
     children = []
     with contextlib.suppress(psutil.Error):
-        for child in psutil.Process().children(recursive=True):
+        for child in psutil.Process().children(recursive=not kernels_only):
             with contextlib.suppress(psutil.Error):
-                if "resource_tracker" not in " ".join(child.cmdline()):
+                cmd = " ".join(child.cmdline())
+                if "resource_tracker" not in cmd and (not kernels_only or "ipykernel" in cmd):
                     children.append(child)
     for child in children:
         with contextlib.suppress(psutil.Error):
