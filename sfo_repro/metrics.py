@@ -351,6 +351,19 @@ def compute_metrics(df: pd.DataFrame, t_pick_s: float | None = None) -> pd.DataF
     return _group_order(out[[*GROUP_KEYS, *METRIC_COLUMNS]])
 
 
+def fresh_state_attempts(log: pd.DataFrame) -> pd.DataFrame:
+    """The attempts of ``log`` made on a fresh heap state: a trial's first
+    attempt, or the one right after a success (the heap changed since the
+    last grasp was planned). Dex-Net 4.0's published reliability is a rate of
+    such grasps; a trial's reliability also counts the retries after a
+    failure. Rows keep their columns, sorted by (env, policy, trial, attempt);
+    attempt-0 rows (no attempt) are left out."""
+    keys = [c for c in ("env", "policy", "trial") if c in log.columns]
+    df = log[log["attempt"] >= 1].sort_values([*keys, "attempt"])
+    prev = df.groupby(keys)["success"].shift(1)
+    return df[(df["attempt"] == 1) | (prev == True)]  # noqa: E712  (NaN is not True)
+
+
 def metrics_records(metrics: pd.DataFrame) -> list[dict]:
     """JSON-ready group objects (``env``, ``policy`` and :data:`METRIC_COLUMNS`;
     counts as int, rates as float, undefined as None) from :func:`compute_metrics`."""

@@ -58,9 +58,9 @@ def fresh_state_success(log: pd.DataFrame) -> pd.DataFrame:
     """Per environment, policy and gripper: ``attempts`` made on a fresh heap
     state (attempt 1, or right after a success) and their ``success`` rate,
     with a gripper ``"all"`` row per group."""
-    df = log.sort_values(["env", "policy", "trial", "attempt"]).copy()
-    prev = df.groupby(["env", "policy", "trial"])["success"].shift(1)
-    fresh = df[(df["attempt"] == 1) | (prev == True)]  # noqa: E712  (NaN is not True)
+    from sfo_repro.metrics import fresh_state_attempts
+
+    fresh = fresh_state_attempts(log)
     rows = []
     for (env, policy), grp in fresh.groupby(["env", "policy"], sort=False):
         for gripper, sel in [("all", grp), *grp.groupby("gripper")]:
