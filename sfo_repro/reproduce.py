@@ -220,6 +220,13 @@ def write_html(executed: Path) -> Path:
 KERNEL_WARNINGS = "ignore:resource_tracker:UserWarning"
 
 
+#: Arguments added to every kernel's command line: its log shows errors only, so the terminal
+#: running ``reproduce`` is not given ipykernel's "Kernel is running over TCP without encryption"
+#: warning once per notebook (papermill connects to its own kernel on localhost). A notebook's
+#: own output, warnings included, is unaffected: it goes to the executed notebook.
+KERNEL_ARGUMENTS = ("--IPKernelApp.log_level=ERROR",)
+
+
 @contextlib.contextmanager
 def _kernel_environment():
     """Every progress bar off in the kernels started meanwhile (they inherit
@@ -306,7 +313,7 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
                 pm.execute_notebook(
                     str(notebooks_dir() / spec.file), str(executed), parameters=params, kernel_name=KERNEL_NAME,
                     cwd=str(REPO_ROOT), progress_bar=False, log_output=False,
-                    execution_timeout=cell_timeout or CELL_TIMEOUT_S,
+                    execution_timeout=cell_timeout or CELL_TIMEOUT_S, extra_arguments=list(KERNEL_ARGUMENTS),
                 )
         except pm.PapermillExecutionError as exc:
             raise UserInputError(

@@ -196,6 +196,7 @@ def test_statistics_from_the_results_are_the_statistics_of_the_simulation(quick_
                           "--only", "claims"],
                          env=env, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
+    assert "[IPKernelApp]" not in res.stderr  # the kernels' own log (TCP warning) stays off the terminal
     assert not (cold / "runs").exists()
     # claims read notebook 08's sensitivity_long.csv (robustness): 08 runs from the results too
     for name in ("table2.csv", "table2_end_reasons.csv", "table3.csv", "table3_correlation.csv",
