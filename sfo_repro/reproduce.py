@@ -220,11 +220,13 @@ def write_html(executed: Path) -> Path:
 KERNEL_WARNINGS = "ignore:resource_tracker:UserWarning"
 
 
-#: Arguments added to every kernel's command line: its log shows errors only, so the terminal
-#: running ``reproduce`` is not given ipykernel's "Kernel is running over TCP without encryption"
-#: warning once per notebook (papermill connects to its own kernel on localhost). A notebook's
-#: own output, warnings included, is unaffected: it goes to the executed notebook.
-KERNEL_ARGUMENTS = ("--IPKernelApp.log_level=ERROR",)
+#: Arguments added to every kernel's command line: its own log shows critical messages only, so
+#: the terminal running ``reproduce`` is not given ipykernel's "Kernel is running over TCP without
+#: encryption" warning once per notebook (papermill connects to its own kernel on localhost), nor
+#: its "KeyboardInterrupt caught in kernel" when the kernel is shut down with its worker pool. A
+#: notebook's own output, warnings and errors included, is unaffected: it goes to the executed
+#: notebook, and a kernel that dies is papermill's error in this process.
+KERNEL_ARGUMENTS = ("--IPKernelApp.log_level=CRITICAL",)
 
 
 @contextlib.contextmanager
