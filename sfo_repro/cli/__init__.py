@@ -37,6 +37,7 @@ COMMAND_MODULES = (
     "calibrate_planner",
     "train_gqcnn",
     "geometry_check",
+    "ceiling",
 )
 
 

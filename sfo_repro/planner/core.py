@@ -59,7 +59,7 @@ import numpy as np
 from sfo_repro.grippers import Gripper, ParallelJaw, SuctionGripper
 from sfo_repro.planner.calibration import load_calibration
 from sfo_repro.planner.cem import cross_entropy
-from sfo_repro.planner.jaw import antipodal_seeds, evaluate_jaw
+from sfo_repro.planner.jaw import antipodal_depth_grasps, antipodal_seeds, evaluate_jaw
 from sfo_repro.planner.scene import PlannerScene, SegmentStats, _scene_segment_stats, prepare, segment_stats
 from sfo_repro.planner.settings import PlannerSettings
 from sfo_repro.planner.suction import empty_eval, evaluate_into
@@ -164,15 +164,20 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng, limit: int) -> l
     js = s.jaw
     if not allowed.any():
         return []
-    n_surface = int(round(js.surface_seed_fraction * s.cem.n_seed_samples))
-    centres, phi = antipodal_seeds(scene, gripper, s.cem.n_seed_samples - n_surface, rng, js)
-    if n_surface > 0:
-        # seeds on every visible surface, as Dex-Net samples them, not only where depth edges pair up
-        pool = np.flatnonzero(allowed)
-        pick = pool[rng.choice(pool.size, size=n_surface, replace=pool.size < n_surface)]
-        surface = np.stack(np.divmod(pick, scene.shape[1]), axis=1).astype(np.float64)
-        centres = np.concatenate([centres, surface])
-        phi = np.concatenate([phi, rng.uniform(0.0, np.pi, n_surface)])
+    seed_offsets = None  # the depth rule's height for every sample
+    if js.sampler == "antipodal_depth":
+        # gqcnn's antipodal depth-image pairs, each at its own depth offset, seed the search
+        centres, phi, seed_offsets = antipodal_depth_grasps(scene, gripper, allowed, rng, js)
+    else:
+        n_surface = int(round(js.surface_seed_fraction * s.cem.n_seed_samples))
+        centres, phi = antipodal_seeds(scene, gripper, s.cem.n_seed_samples - n_surface, rng, js)
+        if n_surface > 0:
+            # seeds on every visible surface, as Dex-Net samples them, not only where depth edges pair up
+            pool = np.flatnonzero(allowed)
+            pick = pool[rng.choice(pool.size, size=n_surface, replace=pool.size < n_surface)]
+            surface = np.stack(np.divmod(pick, scene.shape[1]), axis=1).astype(np.float64)
+            centres = np.concatenate([centres, surface])
+            phi = np.concatenate([phi, rng.uniform(0.0, np.pi, n_surface)])
     if len(centres) == 0:
         return []
     A = js.angle_scale
@@ -181,23 +186,26 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng, limit: int) -> l
 
     def score(x: np.ndarray) -> np.ndarray:
         angle = 0.5 * np.arctan2(x[:, 3], x[:, 2])
-        ev = evaluate_jaw(scene, stats, allowed, gripper, x[:, :2], angle, js)
-        evals.append((x[:, :2].copy(), angle, ev))
+        # the seed round (the first call) carries the sampler's offsets; refinements use the rule
+        off = seed_offsets if not evals else None
+        ev = evaluate_jaw(scene, stats, allowed, gripper, x[:, :2], angle, js, off)
+        evals.append((x[:, :2].copy(), angle, np.full(len(x), np.nan) if off is None else off, ev))
         return ev.quality
 
     floor = np.array([js.position_floor, js.position_floor, A * A * js.angle_floor, A * A * js.angle_floor])
     cross_entropy(seeds, score, floor, rng, s.cem)
-    q = np.concatenate([e[2].quality for e in evals])
-    pix = np.concatenate([e[2].pixel for e in evals])
-    pos = np.concatenate([e[2].position for e in evals])
-    axis = np.concatenate([e[2].axis for e in evals])
-    width = np.concatenate([e[2].planned_width for e in evals])
+    q = np.concatenate([e[3].quality for e in evals])
+    pix = np.concatenate([e[3].pixel for e in evals])
+    pos = np.concatenate([e[3].position for e in evals])
+    axis = np.concatenate([e[3].axis for e in evals])
+    width = np.concatenate([e[3].planned_width for e in evals])
     centre = np.concatenate([e[0] for e in evals])
     ang = np.concatenate([e[1] for e in evals])
+    offsets = np.concatenate([e[2] for e in evals]) if seed_offsets is not None else None
     valid = np.flatnonzero(q > 0)
     order = valid[np.argsort(-q[valid], kind="stable")]
     if js.robust_samples > 0 and order.size:
-        q, order = _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng)
+        q, order = _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng, offsets)
     out = []
     for i in _dedup(pix, order, s.dedup_radius, limit):
         px = (int(pix[i, 0]), int(pix[i, 1]))
@@ -208,13 +216,15 @@ def _plan_jaw(scene, stats, allowed, gripper: ParallelJaw, rng, limit: int) -> l
     return out
 
 
-def _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng):
+def _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, rng, offsets=None):
     """Dex-Net's robust quality for the best jaw samples: the mean analytic
     quality over the nominal grasp and ``js.robust_samples`` draws of it
     perturbed as the robot executes it (centre N(0, ``robust_position_std``) per horizontal
     axis, closing direction N(0, ``robust_angle_std``)). The best
     ``js.robust_pool`` distinct pixels (by nominal quality) are re-scored; the
-    others keep quality 0. Returns (qualities, order) over all samples."""
+    others keep quality 0. ``offsets`` : every sample's depth offset (NaN:
+    the rule), kept by its perturbed copies, or None (the rule for all).
+    Returns (qualities, order) over all samples."""
     pool = _dedup(pix, order, 0.0, js.robust_pool)
     idx = np.asarray(pool, np.int64)
     k = js.robust_samples
@@ -225,7 +235,8 @@ def _robust_jaw(scene, stats, allowed, gripper, js, centre, ang, q, pix, order, 
     d_a = rng.normal(0.0, js.robust_angle_std, (len(idx), k))
     c = (centre[idx][:, None, :] + d_c).reshape(-1, 2)
     a = (ang[idx][:, None] + d_a).reshape(-1)
-    ev = evaluate_jaw(scene, stats, allowed, gripper, c, a, js)
+    off = None if offsets is None else np.repeat(offsets[idx], k)
+    ev = evaluate_jaw(scene, stats, allowed, gripper, c, a, js, off)
     # the nominal grasp is one of the k + 1 draws, so every candidate the nominal
     # quality admits stays a candidate (robustness re-ranks, it does not remove)
     robust = (q[idx] + ev.quality.reshape(len(idx), k).sum(axis=1)) / (k + 1)

@@ -124,11 +124,16 @@ def search_length_px(scene: PlannerScene, gripper: ParallelJaw, settings: JawSet
 
 
 def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, gripper: ParallelJaw,
-                 centres: np.ndarray, phi: np.ndarray, settings: JawSettings = JawSettings()) -> JawEval:
+                 centres: np.ndarray, phi: np.ndarray, settings: JawSettings = JawSettings(),
+                 offsets: np.ndarray | None = None) -> JawEval:
     """Score planar jaw grasps.
 
     centres : (n, 2) float (row, col) pixels. phi : (n,) radians, image-plane
         closing direction ``u = (sin phi, cos phi)`` in (row, col).
+    offsets : (n,) metres, each grasp's depth offset below the centre's top
+        surface in place of step 1's rule (NaN: the rule), or None (the rule
+        for all; the planner's default). The floor margin and the palm's
+        raise (step 3) apply either way.
     allowed : (H, W) bool, pixels a grasp may be centred on (object and not
         masked).
     Returns a :class:`JawEval`; the rule is in the module docstring.
@@ -155,7 +160,8 @@ def evaluate_jaw(scene: PlannerScene, stats: SegmentStats, allowed: np.ndarray, 
                  scene.grad_col, scene.points, scene.camera_pose)
     cone_ok = np.zeros(n, np.bool_)
     slope, dot = np.empty((n, 2)), np.empty((n, 2))
-    _jaw_rows(centres, u, maps, _constants(scene, gripper, settings), out.pixel, out.position, out.axis, out.width,
+    offsets = np.full(n, np.nan) if offsets is None else np.ascontiguousarray(offsets, np.float64).reshape(n)
+    _jaw_rows(centres, u, offsets, maps, _constants(scene, gripper, settings), out.pixel, out.position, out.axis, out.width,
               out.clearance, out.planned_width, cone_ok, slope, dot)
 
     # the friction cone on the grasps every other check admits (step 4), then the quality
@@ -435,15 +441,16 @@ def _contact_dot(pose, k, ln, uw_x, uw_y, sign, use_outline, f_a, f_b, n_x, n_y)
 
 
 @kernel
-def _jaw_rows(centres, u, maps, k, pixel, position, axis, width, clearance, planned, cone_ok, slope, dot):
+def _jaw_rows(centres, u, offsets, maps, k, pixel, position, axis, width, clearance, planned, cone_ok, slope, dot):
     """Steps 1-5 of the module docstring for each candidate row, up to the
     friction cone. For the rows whose squeeze and palm check pass, writes
     ``pixel``, ``position``, ``axis``, ``width``, ``clearance`` and
     ``planned`` (other rows are left alone); for those that also pass every
     other check, sets ``cone_ok`` and the two contacts' ``slope`` (tilt
     ``arctan2(1, slope)``) and ``dot`` (horizontal normal . outward closing
-    direction), columns (+ side, - side). ``maps`` : :class:`_Maps`; ``k`` :
-    :class:`_Constants`."""
+    direction), columns (+ side, - side). ``offsets`` : (n,) metres, each
+    row's depth offset below ``z_top``, NaN for step 1's rule. ``maps`` :
+    :class:`_Maps`; ``k`` : :class:`_Constants`."""
     H, W = maps.object.shape
     half, step, blocking = k.half, k.step, maps.blocking
     # per candidate: the closing line's samples and the palm strip's running maxima,
@@ -464,7 +471,9 @@ def _jaw_rows(centres, u, maps, k, pixel, position, axis, width, clearance, plan
         centre_depth = maps.depth[int(rr), int(rc)]
         if not np.isfinite(centre_depth):
             centre_depth = k.min_depth
-        offset = min(max(k.depth_fraction * z_top, k.min_offset), k.max_offset)
+        offset = offsets[i]
+        if np.isnan(offset):
+            offset = min(max(k.depth_fraction * z_top, k.min_offset), k.max_offset)
         z_rule = max(z_top - offset, k.floor_margin)
 
         # steps 2-3: contacts, then raise the grasp until the palm clears and squeeze again
@@ -580,3 +589,134 @@ def _march(r0, c0, u_r, u_c, blocking, height, edge_step, step, n_steps, found, 
             if _read(blocking, r0[i] + s * u_r[i], c0[i] + s * u_c[i], -np.inf) < floor:
                 found[i], last[i] = True, (k - 1) * step
                 break
+
+
+def antipodal_depth_grasps(scene: PlannerScene, gripper: ParallelJaw, allowed: np.ndarray, rng: np.random.Generator,
+                           settings: JawSettings = JawSettings()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """gqcnn's antipodal depth-image grasp sampler on the scene's depth image.
+
+    Follows ``AntipodalDepthImageGraspSampler._sample_antipodal_grasps``
+    (``gqcnn/grasping/image_grasp_sampler.py`` of BerkeleyAutomation/gqcnn),
+    with the constants ``settings.antipodal``
+    (:class:`~sfo_repro.planner.settings.AntipodalSamplerSettings`):
+
+    1. the depth image (missing depth read as the deepest observed) smoothed
+       by a Gaussian of ``gradient_sigma`` pixels; its ``np.gradient`` per
+       pixel; the edge pixels are the ``allowed`` pixels (gqcnn's segmask)
+       whose gradient magnitude exceeds ``depth_grad_thresh``;
+    2. each edge pixel's 2-D normal is its gradient's direction (towards
+       larger depth: out of the object, down its side);
+    3. pairs of distinct edge pixels less than the opening apart in pixels
+       (``max_opening`` at the smallest object depth) whose normals face each
+       other (``n1 . n2 < -cos(arctan mu)``) and whose line lies inside both
+       friction cones: ``n1 . v >= cos(arctan mu)`` and ``n2 . (-v) >=
+       cos(arctan mu)`` with ``v`` the unit vector from the second pixel to the
+       first, ``mu = friction_coef`` (strictly inside, as gqcnn's ``beta <
+       alpha``);
+    4. ``min(max_rejection_samples, pairs)`` of them drawn without
+       replacement, in that random order kept while their two contacts' world
+       points lie at most ``max_opening`` apart and the centre
+       ``(p1 + p2) // 2`` (integer pixels, as gqcnn) has depth, until
+       ``samples`` grasps are made; each pair gives ``depth_samples_per_grasp``
+       grasps at depth offsets uniform in ``[min_depth_offset,
+       min(max_depth_offset, finger_depth - palm_margin)]``.
+
+    gqcnn's image-border margin (``min_dist_from_boundary``) is not applied:
+    the bin lies well inside our image and ``allowed`` keeps to its
+    footprint. Returns ``(centres (m, 2) float pixels, phi (m,) closing
+    angles, offsets (m,) metres)``, ``m <= samples``, deterministic for one
+    scene, mask and generator state. The pairs themselves
+    (:func:`antipodal_depth_pairs`) do not depend on the generator.
+    """
+    a = settings.antipodal
+    p1, p2 = antipodal_depth_pairs(scene, gripper, allowed, settings)
+    n_pairs = len(p1)
+    k = max(int(a.depth_samples_per_grasp), 1)
+    if n_pairs == 0 or a.samples <= 0:
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    pick = rng.choice(n_pairs, size=min(a.max_rejection_samples, n_pairs), replace=False)
+    p1, p2 = p1[pick], p2[pick]
+    x1, x2 = scene.points[p1[:, 0], p1[:, 1]], scene.points[p2[:, 0], p2[:, 1]]
+    centre = (p1 + p2) // 2
+    ok = (np.linalg.norm(x2 - x1, axis=1) <= gripper.max_opening) & np.isfinite(scene.depth[centre[:, 0], centre[:, 1]])
+    keep = np.flatnonzero(ok)[:int(np.ceil(a.samples / k))]
+    axis = (p2[keep] - p1[keep]).astype(np.float64)
+    phi = np.arctan2(axis[:, 0], axis[:, 1])
+    hi = min(a.max_depth_offset, gripper.finger_depth - settings.palm_margin)
+    offsets = a.min_depth_offset + (hi - a.min_depth_offset) * rng.random((len(keep), k))
+    m = min(a.samples, len(keep) * k)
+    centres = np.repeat(centre[keep].astype(np.float64), k, axis=0)[:m]
+    return centres, np.repeat(phi, k)[:m], offsets.reshape(-1)[:m]
+
+
+def antipodal_depth_pairs(scene: PlannerScene, gripper: ParallelJaw, allowed: np.ndarray,
+                          settings: JawSettings = JawSettings()) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1-3 of :func:`antipodal_depth_grasps`: every antipodal pair of
+    edge pixels, ``(p1 (n, 2) int, p2 (n, 2) int)`` (row, col), each
+    unordered pair once, in lexicographic order of (index of p1, index of p2)
+    among the edge pixels in raster order. Cached on the scene per mask,
+    gripper and settings (they depend on nothing else)."""
+    from scipy import ndimage
+
+    a = settings.antipodal
+    key = ("antipodal_depth", allowed.tobytes(), gripper.max_opening, a)
+    cache = scene._cache.setdefault("antipodal_depth", {})
+    if key in cache:
+        return cache[key]
+    depth = scene.depth
+    fill = np.nanmax(depth) if np.isfinite(depth).any() else 0.0
+    smooth = ndimage.gaussian_filter(np.where(np.isfinite(depth), depth, fill), a.gradient_sigma)
+    g_row, g_col = np.gradient(smooth)
+    edge = allowed & (np.hypot(g_row, g_col) > a.depth_grad_thresh)
+    pix = np.argwhere(edge)
+    empty = (np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))
+    if len(pix) < 2:
+        cache[key] = empty
+        return empty
+    # an edge's gradient exceeds the threshold, so it is never zero (gqcnn's (1, 0) fallback never applies)
+    normals = np.stack([g_row[edge], g_col[edge]], axis=1) / np.hypot(g_row[edge], g_col[edge])[:, None]
+    width_px = gripper.max_opening * max(scene.intrinsics.fx, scene.intrinsics.fy) / scene.min_depth
+    cos_cone = float(np.cos(np.arctan(a.friction_coef)))
+    count = _antipodal_pairs(pix, normals, width_px, cos_cone, np.zeros((0, 2), np.int64))
+    ij = np.empty((count, 2), np.int64)
+    _antipodal_pairs(pix, normals, width_px, cos_cone, ij)
+    out = (pix[ij[:, 0]], pix[ij[:, 1]])
+    cache[key] = out
+    return out
+
+
+@kernel
+def _antipodal_pairs(pix, normals, width_px, cos_cone, out):
+    """gqcnn's pair test (:func:`antipodal_depth_pairs`) over every pair
+    ``i < j`` of the edge pixels ``pix`` (raster order, so a pair's row gap
+    only grows with ``j``): distance in pixels in ``(0, width_px)``, normals
+    facing (``n_i . n_j < -cos_cone``) and the line inside both cones
+    (``n_i . v > cos_cone`` and ``n_j . (-v) > cos_cone``, ``v`` the unit vector
+    from ``j`` to ``i``; gqcnn's ``arccos(.) < arctan(mu)``). Writes the pairs
+    ``(i, j)`` into ``out`` when it has room (rows in (i, j) order) and returns
+    how many there are."""
+    n = len(pix)
+    w2 = width_px * width_px
+    k = 0
+    for i in range(n):
+        ri, ci = pix[i, 0], pix[i, 1]
+        for j in range(i + 1, n):
+            dr = ri - pix[j, 0]
+            if -dr > width_px:
+                break
+            dc = ci - pix[j, 1]
+            d2 = float(dr * dr + dc * dc)
+            if not (d2 > 0.0 and d2 < w2):
+                continue
+            if normals[i, 0] * normals[j, 0] + normals[i, 1] * normals[j, 1] >= -cos_cone:
+                continue
+            d = np.sqrt(d2)
+            vr, vc = dr / d, dc / d
+            if normals[i, 0] * vr + normals[i, 1] * vc <= cos_cone:
+                continue
+            if -(normals[j, 0] * vr + normals[j, 1] * vc) <= cos_cone:
+                continue
+            if k < len(out):
+                out[k, 0], out[k, 1] = i, j
+            k += 1
+    return k

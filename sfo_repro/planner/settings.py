@@ -6,7 +6,7 @@ suction and jaw qualities and the entry point all read one definition.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -35,6 +35,59 @@ class SuctionSettings:
     max_approach_angle: float = float(np.deg2rad(45.0))
     min_disc_points: int = 6
     seal_iterations: int = 3
+
+
+@dataclass(frozen=True)
+class AntipodalSamplerSettings:
+    """Constants of gqcnn's antipodal depth-image grasp sampler
+    (``AntipodalDepthImageGraspSampler``, ``gqcnn/grasping/image_grasp_sampler.py``
+    of BerkeleyAutomation/gqcnn), values of its Dex-Net 4.0 parallel-jaw policy
+    (``cfg/examples/replication/dex-net_4.0_pj.yaml``, also
+    ``cfg/examples/gqcnn_pj.yaml``), read by
+    :func:`sfo_repro.planner.jaw.antipodal_depth_grasps` when
+    ``JawSettings.sampler == "antipodal_depth"``.
+
+    friction_coef : the 2-D friction cone of the pairing (1.0, the 4.0 configs';
+        ``antipodal_grasp_sampling.yaml`` has 0.5). Only the pairing uses it;
+        the analytic quality keeps its own cone (``assumed_object_friction``).
+    depth_grad_thresh : metres per pixel; a pixel whose smoothed depth's
+        gradient magnitude (``np.gradient``) exceeds this is a depth edge
+        (0.0025). gqcnn thresholds after downsampling its 640 x 480 image by
+        ``downsample_rate`` 4, i.e. on 160 x 120 pixels; our camera's image is
+        160 x 120 already, so edges are found on it as it is.
+    gradient_sigma : pixels, Gaussian smoothing of the depth image before
+        the gradients (``depth_grad_gaussian_sigma`` 1.0).
+    max_rejection_samples : antipodal pairs drawn (without replacement) to
+        make the grasps from (4000).
+    samples : grasps returned per call at most (gqcnn's ``num_samples``; its
+        policy asks for ``num_seed_samples``, 128 in the 4.0 config, and ranks
+        them with the network). 4000: on 20 fresh ``plain`` heaps (ceiling
+        seed, 8 draws) the jaw's best-of-list success was 0.74 with 250, 0.89
+        with 1000, 0.97 with 4000 and 0.94 with 12000 (the list's length
+        stops growing at ~13 distinct candidates); environment.md, "Jaw
+        candidates that cover the heap".
+    depth_samples_per_grasp : depths drawn per pair (3).
+    min_depth_offset, max_depth_offset : metres; each depth is drawn
+        uniformly this far below the centre's top surface (0.015, 0.05 in the
+        4.0 configs), the top of the range capped at the fingers' reach
+        (``finger_depth - palm_margin``; deeper, the palm would sit on the
+        object and the planner raises the grasp anyway).
+    """
+
+    friction_coef: float = 1.0
+    depth_grad_thresh: float = 0.0025
+    gradient_sigma: float = 1.0
+    max_rejection_samples: int = 4000
+    samples: int = 4000
+    depth_samples_per_grasp: int = 3
+    min_depth_offset: float = 0.015
+    max_depth_offset: float = 0.05
+
+
+#: Jaw samplers: ``"edges"`` (the default and the planner before the option:
+#: antipodal marches from depth edges plus uniform surface seeds) and
+#: ``"antipodal_depth"`` (gqcnn's antipodal depth-image sampler seeds the search).
+JAW_SAMPLERS = ("edges", "antipodal_depth")
 
 
 @dataclass(frozen=True)
@@ -109,6 +162,14 @@ class JawSettings:
         ``robust_angle_std``), the robot's execution error (2 mm, 2 deg,
         :class:`sfo_repro.sim.settings.SimSettings`). Re-ranks, never removes
         a candidate. 0 samples = nominal quality only.
+    sampler : where the cross-entropy search's seed round comes from (one of
+        :data:`JAW_SAMPLERS`): ``"edges"`` (default): ``antipodal_seeds`` and
+        ``surface_seed_fraction`` as above, every sample at the depth rule's
+        height; ``"antipodal_depth"`` (not the default): gqcnn's antipodal
+        depth-image pairs, each at its own sampled depth offset
+        (``antipodal``; environment.md, "Jaw candidates that cover the
+        heap"). The refinement rounds are the same either way.
+    antipodal : that sampler's constants (read only when it is selected).
     """
 
     depth_fraction: float = 0.5
@@ -132,6 +193,12 @@ class JawSettings:
     robust_position_std: float = 0.002
     robust_angle_std: float = float(np.deg2rad(2.0))
     surface_seed_fraction: float = 0.5
+    sampler: str = "edges"
+    antipodal: AntipodalSamplerSettings = field(default_factory=AntipodalSamplerSettings)
+
+    def __post_init__(self):
+        if self.sampler not in JAW_SAMPLERS:
+            raise ValueError(f"jaw sampler must be one of {', '.join(JAW_SAMPLERS)}, got {self.sampler!r}")
 
 
 @dataclass(frozen=True)
@@ -203,5 +270,16 @@ class PlannerSettings:
     suction: SuctionSettings = field(default_factory=SuctionSettings)
     jaw: JawSettings = field(default_factory=JawSettings)
     cem: CemSettings = field(default_factory=CemSettings)
+
+    def to_dict(self) -> dict:
+        """Every field (``asdict``), less the jaw sampler's while the default
+        sampler is selected: the option was added later, and with
+        ``jaw.sampler == "edges"`` neither it nor the other sampler's constants
+        change a plan, so every description and digest of the runs made
+        before it stays the same."""
+        d = asdict(self)
+        if self.jaw.sampler == "edges":
+            del d["jaw"]["sampler"], d["jaw"]["antipodal"]
+        return d
 
 

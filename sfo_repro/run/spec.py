@@ -101,6 +101,7 @@ class RunConfig:
         the world's as :meth:`SimSettings.to_dict` gives them)."""
         d = asdict(self)
         d["sim"] = self.sim.to_dict()
+        d["planner"] = self.planner.to_dict()
         return _plain(d)
 
     def describe(self, object_set_hash: str | None = None) -> dict:

@@ -161,6 +161,17 @@ class _FrictionScene:
         return getattr(self._sim, name)
 
 
+def world_successes(sim, grasp, gripper, rng: np.random.Generator, draws: int) -> int:
+    """Successes of ``draws`` executions of ``grasp`` as the world executes
+    it (:meth:`Simulator.perturb`, then :func:`~sfo_repro.sim.outcome.evaluate`),
+    without changing the world: the label of :func:`collect` and the
+    executions of :mod:`sfo_repro.studies.ceiling`. Draws 6 numbers per
+    execution from ``rng``, in order."""
+    from sfo_repro.sim.outcome import evaluate
+
+    return sum(bool(evaluate(sim, sim.perturb(grasp, rng), gripper).success) for _ in range(draws))
+
+
 def robust_perturb(grasp, spreads: RobustSpreads, rng: np.random.Generator):
     """``(perturbed grasp, friction)``: one draw of Dex-Net's robust spreads
     (see the module docstring). Always draws 13 numbers."""
@@ -242,7 +253,7 @@ def collect(n_heaps: int, *, seed: int, env_name: str = GQCNN_ENV, spreads: Robu
                     world_rng = trial_rng(seed, trial, f"gqcnn/world/{state}/{gi}")
                     robust_rng = trial_rng(seed, trial, f"gqcnn/robust/{state}/{gi}")
                     for c in cands:
-                        w = sum(bool(evaluate(sim, sim.perturb(c, world_rng), g).success) for _ in range(world_draws))
+                        w = world_successes(sim, c, g, world_rng, world_draws)
                         if spreads is not None and spreads.samples > 0:
                             hits = 0
                             for _ in range(spreads.samples):
