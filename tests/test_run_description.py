@@ -67,17 +67,38 @@ def test_same_description_same_digest():
 
 #: Fields whose values are names from a fixed list: another valid name.
 CHOICES = {"sim.robot.depth_noise_model": "gqcnn_gp", "sim.robot.robot_envs": ("physical", "both"),
-           "sim.outcome.geometry": "mesh"}
+           "sim.outcome.geometry": "mesh", "planner.jaw.sampler": "antipodal_depth"}
+#: Groups read only under another setting: their fields are checked with it on.
+READ_UNDER = {"planner.jaw.antipodal.": {"planner.jaw.sampler": "antipodal_depth"}}
 
 
 @pytest.mark.parametrize("path,value", LEAVES, ids=[p for p, _ in LEAVES])
 def test_every_settings_field_changes_the_digest(path, value):
-    changed = _settable(BASE, path, CHOICES.get(path, _changed(value)))
+    base = BASE
+    for prefix, on in READ_UNDER.items():
+        if path.startswith(prefix):
+            base = apply_overrides(BASE, on)
+    changed = _settable(base, path, CHOICES.get(path, _changed(value)))
     if changed is None:  # try the other direction once
-        changed = _settable(BASE, path, value * 0.99 if isinstance(value, float) else value)
-    if changed is None or changed == BASE:
+        changed = _settable(base, path, value * 0.99 if isinstance(value, float) else value)
+    if changed is None or changed == base:
         pytest.skip(f"no valid other value of {path} found")
-    assert changed.digest(H) != BASE.digest(H), path
+    assert changed.digest(H) != base.digest(H), path
+
+
+def test_the_jaw_sampler_enters_the_description_only_when_selected():
+    """The default sampler's description is the one from before the option
+    (no ``sampler`` or ``antipodal`` key), so every earlier digest and cache
+    key stays; the other sampler's constants decide nothing until it is
+    selected, and then they are in the description."""
+    jaw = BASE.describe(H)["config"]["planner"]["jaw"]
+    assert "sampler" not in jaw and "antipodal" not in jaw
+    idle = apply_overrides(BASE, {"planner.jaw.antipodal.samples": 7})
+    assert idle.digest(H) == BASE.digest(H)
+    on = apply_overrides(BASE, {"planner.jaw.sampler": "antipodal_depth"})
+    assert on.describe(H)["config"]["planner"]["jaw"]["antipodal"]["samples"] == PlannerSettings().jaw.antipodal.samples
+    with pytest.raises(UserInputError, match="sampler"):
+        apply_overrides(BASE, {"planner.jaw.sampler": "no_such_sampler"})
 
 
 @pytest.mark.parametrize("field,value", [("env", "type"), ("seed", 4), ("radius", 0.03), ("min_radius", 0.01),
