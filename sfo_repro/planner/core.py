@@ -24,7 +24,10 @@ object pixels, jaw seeds are antipodal pairs found from depth edges
 (:func:`sfo_repro.planner.jaw.antipodal_seeds`; a seed whose centre pixel is
 masked scores 0, and the refinement moves on from the others) and, for
 ``jaw.surface_seed_fraction`` of them, uniform unmasked object pixels with
-uniform closing angles. Suction
+uniform closing angles; with ``jaw.sampler = "antipodal_depth"`` (not the
+default) the jaw's seed round is instead gqcnn's antipodal depth-image
+sampler's grasps, each at its own depth offset
+(:func:`sfo_repro.planner.jaw.antipodal_depth_grasps`). Suction
 samples live in (row, col) pixels, jaw samples in (row, col,
 a cos 2 phi, a sin 2 phi), so that an axis and its reverse are one point.
 Each gripper's search has its own generator (see
