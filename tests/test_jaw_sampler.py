@@ -142,3 +142,26 @@ def test_the_default_planner_ignores_the_sampler_constants_and_the_option_plans_
     assert first and first == plan(prepare(obs, ON), grippers, None)["jaw"]
     for gr in first:
         assert gr.width <= JAW.max_opening - 2 * JAW.pre_open_gap + 1e-12
+
+
+def test_the_pairs_are_gqcnns_pairs():
+    """The compiled pair search against gqcnn's own formulation, written out
+    in numpy: all-pairs distances, ``normal_ip < -cos(arctan mu)``, and
+    ``arccos`` of both contacts' inner products below ``arctan mu``."""
+    scene = prepare(_heap(), ON)
+    a = ON.jaw.antipodal
+    n, edge = _normals(scene, a)
+    pix = np.argwhere(scene.object & edge)
+    normals = n[pix[:, 0], pix[:, 1]]
+    width_px = JAW.max_opening * max(scene.intrinsics.fx, scene.intrinsics.fy) / scene.min_depth
+    i, j = np.triu_indices(len(pix), k=1)
+    dist = np.linalg.norm((pix[i] - pix[j]).astype(float), axis=1)
+    v = (pix[i] - pix[j]) / dist[:, None]
+    alpha = np.arctan(a.friction_coef)
+    beta1 = np.arccos(np.clip((normals[i] * v).sum(1), -1, 1))
+    beta2 = np.arccos(np.clip((normals[j] * -v).sum(1), -1, 1))
+    keep = ((normals[i] * normals[j]).sum(1) < -np.cos(alpha)) & (dist < width_px) & (dist > 0) \
+        & (beta1 < alpha) & (beta2 < alpha)
+    p1, p2 = J.antipodal_depth_pairs(scene, JAW, scene.object, ON.jaw)
+    np.testing.assert_array_equal(p1, pix[i[keep]])
+    np.testing.assert_array_equal(p2, pix[j[keep]])
