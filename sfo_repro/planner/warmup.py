@@ -4,7 +4,8 @@ The planner's inner loops are numba kernels (:mod:`sfo_repro.jit`) whose
 machine code is cached on disk; on a fresh clone nothing is cached, and
 every worker process of a run would compile all of them at once (about a
 second of CPU per kernel and type signature, 39 of them). :func:`compile_kernels`
-plans on a small synthetic heap with every gripper kind the environments use,
+plans on a small synthetic heap with every gripper kind the environments use
+(and once with the optional antipodal jaw sampler, whose kernel is its own),
 which calls every kernel of :mod:`~sfo_repro.planner.cem`,
 :mod:`~sfo_repro.planner.suction`, :mod:`~sfo_repro.planner.jaw` and
 :func:`sfo_repro.jit.pairwise_sum` with the types a trial calls them with,
@@ -17,6 +18,8 @@ image, and the warm-up's candidates are thrown away.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -83,4 +86,7 @@ def compile_kernels() -> int:
         masks = {"jaw_b": obs.segmentation == 0}
         plan(scene, grippers, None, masks=masks, segments=obs.segmentation)
         plan(scene, grippers, None)
+        # the jaw sampler of the option planner.jaw.sampler (not the default) has a kernel of its own
+        antipodal = dataclasses.replace(settings, jaw=dataclasses.replace(settings.jaw, sampler="antipodal_depth"))
+        plan(prepare(obs, antipodal), grippers[1:], None, segments=obs.segmentation)
     return _misses() - before
