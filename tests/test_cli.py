@@ -29,7 +29,7 @@ def test_every_command_module_is_registered_with_help():
                 assert action.help, f"{name} {action.option_strings or action.dest} has no help text"
 
 
-@pytest.mark.parametrize("args", [
+BAD_INPUTS = [
     ("simulate", "--env", "nowhere", "--policy", "markov", "--trials", "1", "--out", "x"),
     ("simulate", "--env", "both", "--policy", "greedy", "--trials", "1", "--out", "x"),
     ("simulate", "--env", "both", "--policy", "markov", "--trials", "1", "--seed", "-3", "--out", "x"),
@@ -45,13 +45,56 @@ def test_every_command_module_is_registered_with_help():
     ("reproduce", "--only", "table9", "--out", "x"),
     ("physical", "add", "/no/such/file.csv"),
     ("nonsense-command",),
-])
-def test_bad_input_is_one_line_no_traceback(args, tmp_path):
-    res = run(*args, cwd=tmp_path)
-    assert res.returncode != 0
-    assert "Traceback" not in res.stderr
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, res.stderr
+]
+
+#: Runs every BAD_INPUTS case in a child forked from one interpreter that has
+#: imported what the parser needs, each child then doing what
+#: ``python -m sfo_repro ARGS`` does (``sys.exit(main())``, an uncaught exception
+#: printing its traceback, atexit handlers run) with its own cwd and stderr file.
+#: What starting the interpreter and importing prints to stderr is the parent's
+#: stderr, held to be empty for every case.
+_DRIVER = """
+import json, os, sys
+cases = json.loads(sys.argv[1])
+from sfo_repro.cli import build_parser, main
+build_parser()
+sys.stderr.flush()
+for args, cwd in cases:
+    pid = os.fork()
+    if pid == 0:
+        os.chdir(cwd)
+        err = os.open(os.path.join(cwd, "stderr.txt"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        os.dup2(err, 2)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+        sys.exit(main(args))
+    _, status = os.waitpid(pid, 0)
+    with open(os.path.join(cwd, "returncode.txt"), "w") as f:
+        f.write(str(os.waitstatus_to_exitcode(status)))
+"""
+
+
+@pytest.fixture(scope="module")
+def bad_input_runs(tmp_path_factory):
+    """args -> (exit code, stderr) of every BAD_INPUTS case, from one interpreter start
+    (15 starts of `python -m sfo_repro` cost ~2 s each, mostly the parser's imports)."""
+    import json
+
+    dirs = [tmp_path_factory.mktemp("bad") for _ in BAD_INPUTS]
+    driver = subprocess.run([sys.executable, "-c", _DRIVER, json.dumps([[list(a), str(d)] for a, d in
+                                                                         zip(BAD_INPUTS, dirs)])],
+                            capture_output=True, text=True, timeout=600)
+    assert driver.returncode == 0 and driver.stderr == "", driver.stderr
+    return {a: (int((d / "returncode.txt").read_text()), (d / "stderr.txt").read_text())
+            for a, d in zip(BAD_INPUTS, dirs)}
+
+
+@pytest.mark.parametrize("args", BAD_INPUTS)
+def test_bad_input_is_one_line_no_traceback(args, bad_input_runs):
+    returncode, stderr = bad_input_runs[args]
+    assert returncode != 0
+    assert "Traceback" not in stderr
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, stderr
     assert "error" in lines[0]
 
 
