@@ -63,12 +63,6 @@ def test_duration_is_the_timing_model(serial_run):
     assert np.allclose(df.duration_s, 1.6)
 
 
-def test_two_workers_give_the_serial_log_exactly(serial_run, tmp_path):
-    out = tmp_path / "two"
-    run_experiment(RunConfig(ENV, seed=3), POLICIES, 3, out, workers=2, progress=False)
-    pd.testing.assert_frame_equal(_log(serial_run), _log(out))
-
-
 def test_dask_local_cluster_gives_the_serial_log_exactly(serial_run, tmp_path):
     out = tmp_path / "dask"
     run_experiment(RunConfig(ENV, seed=3), POLICIES, 3, out, workers=2, scheduler="local", progress=False)
@@ -304,18 +298,23 @@ def test_read_run_snapshot_equals_the_per_file_log_and_follows_every_change(seri
 
 
 def test_worker_pool_is_kept_across_runs_of_one_process(serial_run, tmp_path):
-    """Start-up is paid once per process: a second run reuses the first's
-    worker processes (their loaded object sets and kernels), and gives the
-    serial log exactly."""
+    """Two workers give the serial log exactly, from a fresh pool and from a
+    kept one; start-up is paid once per process: a second run reuses the
+    first's worker processes (their loaded object sets and kernels)."""
     from sfo_repro.run import parallel as runner
 
     runner.close_pool()
-    run_experiment(RunConfig(ENV, seed=3), ("markov",), 1, tmp_path / "a", workers=2, progress=False)
+    first = tmp_path / "a"
+    run_experiment(RunConfig(ENV, seed=3), ("markov",), 1, first, workers=2, progress=False)
     pool = runner._POOL["pool"]
     pids = set(pool._processes)
+    # a freshly started pool gives the serial log exactly
+    pd.testing.assert_frame_equal(_log(serial_run, ("markov",), 1), _log(first, ("markov",)))
     out = tmp_path / "b"
     run_experiment(RunConfig(ENV, seed=3), POLICIES, 3, out, workers=2, progress=False)
     assert runner._POOL["pool"] is pool and set(pool._processes) == pids
+    # two workers (a kept pool) give the serial log exactly: the run test_two_workers_give_the_serial_log_exactly
+    # made with the same arguments, now asserted here only
     pd.testing.assert_frame_equal(_log(serial_run), _log(out))
     runner.close_pool()
     assert "pool" not in runner._POOL
