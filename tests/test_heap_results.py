@@ -1,7 +1,9 @@
 """Per-heap results (sfo_repro/run/results.py): what they keep, that the
 statistics computed from them are the statistics computed from the run
-cache, that a stale file is refused, and the lab's path: ``physical add``
-then the statistics notebooks, simulating nothing."""
+cache, that a stale file is refused, and the lab's path on a fresh clone:
+``physical add`` then the statistics notebooks, simulating nothing (the same
+at quick scale from a quick run's results: tests/test_readme.py, on its run of
+the README's two commands)."""
 
 from __future__ import annotations
 
@@ -151,37 +153,6 @@ def _lab_csv(path):
         for t, seq in enumerate(seqs):
             rows += [f"{policy},h{t},{k},{ch},4" for k, ch in enumerate(seq, start=1)]
     path.write_text("\n".join(rows) + "\n")
-
-
-def _lab_path(tmp_path, results, extra: list[str]):
-    """The README's two commands with a cold cache; returns (cache folder, their output)."""
-    cold = tmp_path / "cold"
-    cold.mkdir()
-    env = {**os.environ, "SFO_REPRO_CACHE": str(cold), "SFO_REPRO_RESULTS": str(results),
-           "SFO_REPRO_PHYSICAL_DIR": str(tmp_path / "physical")}
-    (tmp_path / "physical").mkdir()
-    _lab_csv(tmp_path / "lab_trials.csv")
-    from sfo_repro.cli.physical import NEXT_COMMAND
-
-    add = subprocess.run([SFO, "physical", "add", "lab_trials.csv"], cwd=tmp_path, env=env, capture_output=True,
-                         text=True, timeout=120)
-    assert add.returncode == 0, add.stderr
-    assert add.stderr.strip().endswith(f"now run: {NEXT_COMMAND}")
-    assert NEXT_COMMAND in (REPO_ROOT / "README.md").read_text()
-    res = subprocess.run([SFO, *NEXT_COMMAND.split()[1:], *extra, "--no-progress"], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
-    return cold, res
-
-
-def test_the_labs_path_simulates_nothing_at_quick_scale(quick_run, tmp_path):
-    out, _ = quick_run
-    figs = tmp_path / "figs"
-    cold, _ = _lab_path(tmp_path, out / HEAP_RESULTS, ["--quick", "--out", str(figs)])
-    # a simulation creates its run folder and caches its heaps before its first trial
-    assert not (cold / "runs").exists() and not (cold / "heaps").exists()
-    claims = pd.read_csv(figs / "claims.csv")
-    assert claims["data"].astype(str).str.contains("lab_trials.csv").any()
 
 
 def test_statistics_from_the_results_are_the_statistics_of_the_simulation(quick_run, tmp_path):

@@ -128,13 +128,27 @@ def _env(tmp):
 
 
 @pytest.mark.parametrize("command", list(TINY))
-def test_readme_command_runs(command, workspace):
+def test_readme_command_runs(command, workspace, request):
+    """Each command exits 0. The last two are the lab's path (``physical add``,
+    then :data:`~sfo_repro.cli.physical.NEXT_COMMAND`); the second runs on a
+    cold cache from the quick run's per-heap results, as on a fresh clone, and
+    simulates nothing (one run of the lab's commands serves this test and that
+    property)."""
+    from sfo_repro.cli.physical import NEXT_COMMAND
+    from sfo_repro.paths import HEAP_RESULTS
+
+    env = _env(workspace)
+    if command == NEXT_COMMAND:
+        out, _ = request.getfixturevalue("quick_run")
+        cold = workspace / "cold"
+        cold.mkdir()
+        env.update(SFO_REPRO_CACHE=str(cold), SFO_REPRO_RESULTS=str(out / HEAP_RESULTS))
     for line in TINY[command]:
         line = line.format(tmp=workspace)
         if line.startswith("FILL "):
             _fill(workspace / line.split(" ", 1)[1])
             continue
-        res = subprocess.run(line, shell=True, cwd=workspace, env=_env(workspace), capture_output=True, text=True,
+        res = subprocess.run(line, shell=True, cwd=workspace, env=env, capture_output=True, text=True,
                              timeout=900)
         assert res.returncode == 0, f"{line}\n{res.stdout[-2000:]}\n{res.stderr[-3000:]}"
         if " metrics " in line and "--json" in line:
@@ -143,6 +157,15 @@ def test_readme_command_runs(command, workspace):
             assert rows, res.stdout
     if command.startswith("sfo-repro physical add"):
         assert (workspace / "physical" / "my_trials.csv").exists()
+        assert res.stderr.strip().endswith(f"now run: {NEXT_COMMAND}")
+        assert NEXT_COMMAND in TINY
+    if command == NEXT_COMMAND:
+        # a simulation creates its run folder and caches its heaps before its first trial
+        assert not (cold / "runs").exists() and not (cold / "heaps").exists()
+        import pandas as pd
+
+        claims = pd.read_csv(workspace / "figs-own" / "claims.csv")
+        assert claims["data"].astype(str).str.contains("my_trials.csv").any()
 
 
 def test_make_lab_serves(workspace):
