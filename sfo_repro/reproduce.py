@@ -275,7 +275,24 @@ def export_heap_results(out_dir: Path | str, *, quick: bool = False) -> Path:
         perception.table2_perception_runs(n("07_perception"), ex)
         perception.physical_perception_runs(n("07_perception"), ex)
         sensitivity.sensitivity_runs(n("08_sensitivity"), execution=ex)
-    return write_results(heap_results_of(recorded), _resolve_out(out_dir) / HEAP_RESULTS)
+    path = write_results(heap_results_of(recorded), _resolve_out(out_dir) / HEAP_RESULTS)
+    _write_heap_results_provenance(path, quick)
+    return path
+
+
+def _write_heap_results_provenance(path: Path, quick: bool) -> Path:
+    """``heap_results.provenance.json`` beside the per-heap results: the commit
+    that wrote them (the manifest's ``git`` of the entry, as a notebook's
+    artefacts have theirs), the scale, SIM_VERSION and the package versions."""
+    from sfo_repro import SIM_VERSION
+    from sfo_repro.provenance import git_commit, package_versions
+
+    record = {"artefact": path.name, "written_by": "sfo_repro/reproduce.py (export_heap_results)",
+              "full_scale": not quick, "sim_version": SIM_VERSION, "git": git_commit(),
+              "versions": package_versions(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    out = path.with_name(f"{path.name.split('.', 1)[0]}.provenance.json")
+    atomic_write_text(out, json.dumps(record, indent=1) + "\n")
+    return out
 
 
 def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | None = None,

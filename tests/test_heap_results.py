@@ -155,6 +155,19 @@ def _lab_csv(path):
     path.write_text("\n".join(rows) + "\n")
 
 
+def test_the_per_heap_results_name_the_commit_that_wrote_them(quick_run):
+    """Like every artefact, the per-heap results carry a provenance record and
+    the manifest names its commit (the file had none, so its entry's commit was
+    null)."""
+    import json
+
+    out, manifest = quick_run
+    record = json.loads((out / "heap_results.provenance.json").read_text())
+    entry = next(a for a in manifest["artefacts"] if a["path"] == HEAP_RESULTS)
+    assert record["git"]["commit"] and entry["git"]["commit"] == record["git"]["commit"]
+    assert record["full_scale"] is False and entry["git"]["full_scale"] is False  # the quick run
+
+
 def test_statistics_from_the_results_are_the_statistics_of_the_simulation(quick_run, tmp_path):
     """--from-results on a cold cache rebuilds the quick run's tables byte for byte."""
     out, _ = quick_run
