@@ -237,6 +237,32 @@ def test_results_block_counts_and_flips_hand_computed():
     assert "`seal_5pct`: no claim changes its direction verdict." in block
 
 
+def test_physical_and_perception_bullets_hand_computed():
+    import pandas as pd
+
+    from sfo_repro.report import readme
+
+    fig5 = pd.DataFrame({"policy": ["markov", "cluster", "cache", "swap"], "n_trials": [10, 10, 10, 10],
+                         "n_no_pick": [7, 0, 0, 1], "mpph": [3.0, 90.0, 90.0, 40.0], "reliability": [0.05, 0.3, 0.3, 0.2]})
+    claims = pd.DataFrame({"id": ["VII-reliability-markov"], "ci_low": [0.01], "ci_high": [0.09],
+                           "paper_value": [0.27]})
+    (line,) = readme.physical_lines(fig5, claims)
+    assert "Markov reliability 0.050 [0.010, 0.090] against the paper's 27%, picking in 3 of 10 heaps" in line
+    assert "best in MPPH: cluster and cache (90.0); swap 40.0" in line
+    seg = pd.DataFrame({"env": ["type", "egad", "physical", "type"], "stage": ["fresh heap"] * 3 + ["after picks"],
+                        "mean_iou": [0.80, 0.90, 0.60, 0.10], "over_rate": [0.10, 0.30, 0.50, 0.99]})
+    ret = pd.DataFrame({"split": ["held_out", "train"], "top1": [0.25, 0.9]})
+    deficit = pd.DataFrame({"env": ["type"], "policy": ["cluster"], "deficit_oracle": [-0.05],
+                            "deficit_oracle_low": [-0.08], "deficit_oracle_high": [-0.02], "paper_deficit": [-0.11],
+                            "answer": ["deficit shrinks"]})
+    (line,) = readme.perception_lines(seg, ret, deficit)
+    # the after-picks row and the physical set stay out of the simulated range
+    assert "mean IoU of 0.80-0.90 on fresh type, egad heaps (0.60 on the physical set)" in line
+    assert "over-segmenting 10-30 % of objects" in line and "first 25 % of the time" in line
+    assert "type -0.050 [-0.080, -0.020] (the paper's Table II: -0.11 to -0.11)" in line
+    assert line.endswith("with estimated segmentation instead: deficit shrinks.")
+
+
 def test_readme_states_no_claims_count_outside_the_generated_block():
     """The results section's prose outside the block types no verdict count
     (the counts live in the generated block only)."""

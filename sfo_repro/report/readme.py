@@ -1,8 +1,10 @@
 """The README's results block, generated from the committed artefacts.
 
-Every number the README's "Results" section states about the claims comes
-from :func:`results_block`, computed from ``claims.csv`` and
-``sensitivity_long.csv``; the block sits between :data:`BEGIN` and
+Every number the README's "Results" section states comes from
+:func:`results_block`, computed from ``claims.csv`` and
+``sensitivity_long.csv``, with the emulated physical set's bullet
+(``fig5_physical.csv``) and the perception bullet (notebook 07's
+``perception_*.csv``); the block sits between :data:`BEGIN` and
 :data:`END` in ``README.md``, and ``tests/test_readme.py`` fails when it is
 not what the artefacts give. After regenerating the artefacts::
 
@@ -45,8 +47,64 @@ def _interval(row) -> str:
     return f"{row['ours']:.3g} [{row['ci_low']:.3g}, {row['ci_high']:.3g}]"
 
 
-def results_block(claims: pd.DataFrame, sensitivity_long: pd.DataFrame | None) -> str:
-    """The generated part of the README's results section (markdown)."""
+def physical_lines(fig5: pd.DataFrame, claims: pd.DataFrame) -> list[str]:
+    """The emulated physical set's bullet, from ``fig5_physical.csv`` and the
+    claim ``VII-reliability-markov`` (its interval)."""
+    f = fig5.set_index("policy")
+    if "markov" not in f.index:
+        return []
+    m = f.loc["markov"]
+    rel = f"{m['reliability']:.3f}"
+    by_id = claims.set_index("id")
+    if "VII-reliability-markov" in by_id.index:
+        r = by_id.loc["VII-reliability-markov"]
+        rel += f" [{r['ci_low']:.3f}, {r['ci_high']:.3f}] against the paper's {r['paper_value']:.0%}"
+    others = f.drop(index="markov")
+    top = others[others["mpph"] == others["mpph"].max()]
+    best = " and ".join(f"{p}" for p in top.index)
+    return [f"- **Emulated physical set** (the shipped example of Fig. 5: 12 objects chosen by the paper's rule, "
+            f"{int(m['n_trials'])} heaps per policy, SIMULATED): Markov reliability {rel}, picking in "
+            f"{int(m['n_trials'] - m['n_no_pick'])} of {int(m['n_trials'])} heaps; best in MPPH: {best} "
+            f"({top['mpph'].iloc[0]:.1f}); swap {f.loc['swap', 'mpph']:.1f} (the paper's best)."
+            if "swap" in f.index else
+            f"- **Emulated physical set**: Markov reliability {rel}."]
+
+
+def perception_lines(segmentation: pd.DataFrame, retrieval: pd.DataFrame | None,
+                     deficit: pd.DataFrame | None) -> list[str]:
+    """The depth-only perception bullet, from notebook 07's tables."""
+    fresh = segmentation[segmentation["stage"] == "fresh heap"].set_index("env")
+    if not len(fresh):
+        return []
+    sim = [e for e in fresh.index if e != "physical"]
+    text = (f"- **Depth-only perception** (notebook 07): Euclidean clustering of the depth image reaches a mean IoU "
+            f"of {_range(fresh.loc[sim, 'mean_iou'])} on fresh {', '.join(sim)} heaps"
+            + (f" ({fresh.loc['physical', 'mean_iou']:.2f} on the physical set)" if "physical" in fresh.index else "")
+            + f", over-segmenting {_range(fresh.loc[sim, 'over_rate'] * 100, '{:.0f}')} % of objects")
+    if retrieval is not None and len(retrieval):
+        held = retrieval[retrieval["split"] == "held_out"]
+        if len(held):
+            text += (f"; the shipped embedding retrieves a held-out object's other view first "
+                     f"{_range(held['top1'] * 100, '{:.0f}')} % of the time")
+    text += "."
+    if deficit is not None and len(deficit):
+        d = deficit[deficit["policy"] == "cluster"]
+        if len(d):
+            answers = sorted(set(d["answer"]))
+            paper = d["paper_deficit"].dropna()
+            text += (f" Cluster's POSP minus Markov's under exact segmentation: "
+                     + ", ".join(f"{r.env} {r.deficit_oracle:+.3f} [{r.deficit_oracle_low:+.3f}, "
+                                 f"{r.deficit_oracle_high:+.3f}]" for r in d.itertuples())
+                     + (f" (the paper's Table II: {paper.min():+.2f} to {paper.max():+.2f})" if len(paper) else "")
+                     + "; with estimated segmentation instead: " + "; ".join(answers) + ".")
+    return [text]
+
+
+def results_block(claims: pd.DataFrame, sensitivity_long: pd.DataFrame | None,
+                  extra_lines: list[str] | None = None) -> str:
+    """The generated part of the README's results section (markdown).
+    ``extra_lines``: bullets of the other artefacts (:func:`physical_lines`,
+    :func:`perception_lines`), appended last."""
     from sfo_repro.report.claims import robustness, verdict_counts
 
     t = claims.copy()
@@ -93,6 +151,7 @@ def results_block(claims: pd.DataFrame, sensitivity_long: pd.DataFrame | None) -
                                                                     "not estimable") if (moved == v).any()]
             noun = "claim changes its" if len(moved) == 1 else "claims change their"
             lines.append(f"  - `{variant}`: {len(moved)} {noun} direction verdict ({', '.join(parts)}).")
+    lines += list(extra_lines or [])
     lines += ["", END]
     return "\n".join(lines)
 
@@ -104,7 +163,18 @@ def artefact_block(out_dir: str | Path = REPO_ROOT / "paper_figures") -> str:
     if not claims_csv.exists():
         raise UserInputError(f"{claims_csv} does not exist (run notebook 09: sfo-repro reproduce --only claims)")
     long_csv = out / "sensitivity_long.csv"
-    return results_block(pd.read_csv(claims_csv), pd.read_csv(long_csv) if long_csv.exists() else None)
+    claims = pd.read_csv(claims_csv)
+
+    def read(name):
+        return pd.read_csv(out / name) if (out / name).exists() else None
+
+    extra = []
+    if read("fig5_physical.csv") is not None:
+        extra += physical_lines(read("fig5_physical.csv"), claims)
+    if read("perception_segmentation.csv") is not None:
+        extra += perception_lines(read("perception_segmentation.csv"), read("perception_retrieval.csv"),
+                                  read("perception_posp_deficit.csv"))
+    return results_block(claims, pd.read_csv(long_csv) if long_csv.exists() else None, extra)
 
 
 def current_block(readme: str | Path = REPO_ROOT / "README.md") -> str:
