@@ -38,7 +38,8 @@ def test_ours_vs_paper_marks_a_paper_value_inside_the_interval():
              reliability=0.3, reliability_low=0.2, reliability_high=0.4, reliability_paper="< 0.50"),
     ])
     view = narrative.ours_vs_paper(t, keys=("env", "policy"))
-    assert list(view.columns) == ["env", "policy", "SFR", "reliability"]
+    assert list(view.columns) == ["SFR", "reliability"] and list(view.index.names) == ["env", "policy"]
+    assert view.index.tolist() == [("type", "markov"), ("type", "swap")]
     assert view["SFR"].tolist() == ["2 [1, 3] | paper 2.5 (in)", "2 [1, 3] | paper 4"]
     assert view["reliability"].iloc[0] == "0.27 [0.26, 0.29] | paper < 0.50"  # a bound: never "(in)"
     # a metric without an interval (Fig. 5's MSL) shows the estimate alone

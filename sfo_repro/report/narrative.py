@@ -87,7 +87,9 @@ def ours_vs_paper(table: pd.DataFrame, keys: tuple[str, ...], metrics: tuple[str
     """One row per ``keys`` (e.g. env and policy), one column per metric:
     ``ours [low, high] | paper X``, marked ``(in)`` when the paper's value
     lies inside our interval. ``metrics``: those of :data:`METRIC_LABELS`
-    that the table has (``<m>`` and ``<m>_paper`` columns)."""
+    that the table has (``<m>`` and ``<m>_paper`` columns). The ``keys`` are
+    the index, so a notebook shows them as row labels, not beside a row
+    number that means nothing."""
     metrics = metrics or tuple(m for m in METRIC_LABELS if m in table and f"{m}_paper" in table)
     rows = []
     for _, r in table.iterrows():
@@ -100,7 +102,7 @@ def ours_vs_paper(table: pd.DataFrame, keys: tuple[str, ...], metrics: tuple[str
             ours = f"{number(r[m])} {interval(low, high)}" if f"{m}_low" in table else number(r[m])
             row[METRIC_LABELS[m]] = f"{ours} | paper {number(paper)}{mark}"
         rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows).set_index(list(keys))
 
 
 def _verdict(row) -> str:
