@@ -254,6 +254,13 @@ class Artefacts:
         plt.close(fig)
         return self._finish(stem, files, extra, git)
 
+    def record(self, stem: str, files: list[str], *, git: dict | None = None, extra: dict | None = None) -> Saved:
+        """The provenance record of ``files`` (names in :attr:`out_dir`) that
+        other code wrote, as the ``save_*`` methods write theirs. ``git`` :
+        the record :meth:`check_clean` gave before they were written (taken
+        now when None)."""
+        return self._finish(stem, list(files), extra, git or self.check_clean(stem))
+
     def save_json(self, obj, stem: str, *, extra: dict | None = None) -> Saved:
         git = self.check_clean(stem)
         atomic_write_text(self.out_dir / f"{stem}.json", json.dumps(obj, indent=1, default=str) + "\n")

@@ -262,6 +262,7 @@ def export_heap_results(out_dir: Path | str, *, quick: bool = False) -> Path:
     the perception runs, the sensitivity variants -- read from the run cache
     (never simulated: :class:`~sfo_repro.experiments.Execution` ``runs_from="results"``)."""
     from sfo_repro.experiments import Execution, heap_results_of, recording
+    from sfo_repro.provenance import Artefacts
     from sfo_repro.report import perception, runs, sensitivity
     from sfo_repro.run.results import write_results
 
@@ -275,24 +276,14 @@ def export_heap_results(out_dir: Path | str, *, quick: bool = False) -> Path:
         perception.table2_perception_runs(n("07_perception"), ex)
         perception.physical_perception_runs(n("07_perception"), ex)
         sensitivity.sensitivity_runs(n("08_sensitivity"), execution=ex)
-    path = write_results(heap_results_of(recorded), _resolve_out(out_dir) / HEAP_RESULTS)
-    _write_heap_results_provenance(path, quick)
+    out = _resolve_out(out_dir)
+    # a provenance record like every artefact's (commit, scale, versions); a full-scale one from a clean tree only
+    art = Artefacts("sfo_repro/reproduce.py", {}, out, full_scale=not quick)
+    stem = HEAP_RESULTS.split(".", 1)[0]
+    git = art.check_clean(stem)
+    path = write_results(heap_results_of(recorded), out / HEAP_RESULTS)
+    art.record(stem, [HEAP_RESULTS], git=git)
     return path
-
-
-def _write_heap_results_provenance(path: Path, quick: bool) -> Path:
-    """``heap_results.provenance.json`` beside the per-heap results: the commit
-    that wrote them (the manifest's ``git`` of the entry, as a notebook's
-    artefacts have theirs), the scale, SIM_VERSION and the package versions."""
-    from sfo_repro import SIM_VERSION
-    from sfo_repro.provenance import git_commit, package_versions
-
-    record = {"artefact": path.name, "written_by": "sfo_repro/reproduce.py (export_heap_results)",
-              "full_scale": not quick, "sim_version": SIM_VERSION, "git": git_commit(),
-              "versions": package_versions(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    out = path.with_name(f"{path.name.split('.', 1)[0]}.provenance.json")
-    atomic_write_text(out, json.dumps(record, indent=1) + "\n")
-    return out
 
 
 def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | None = None,
