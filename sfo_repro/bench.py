@@ -128,7 +128,8 @@ class _Worlds:
 def _policy(name: str, config, naive: bool):
     from sfo_repro.policies import make_policy
 
-    pol = make_policy(name, radius=config.radius, min_radius=config.min_radius, near_radius=config.policy.near_radius)
+    pol = make_policy(name, radius=config.radius, min_radius=config.min_radius, near_radius=config.policy.near_radius,
+                      learned=config.policy.learned, env=config.env)
     if naive and hasattr(pol, "cache_masks"):
         pol.cache_masks = False
     return pol

@@ -270,7 +270,7 @@ def simulate(env: str, policies: Sequence[str], n_trials: int, execution: Execut
     ex = execution
     policies = list(dict.fromkeys(policies))
     config = apply_variant(RunConfig(env=env, seed=ex.seed, radius=radius, min_radius=min_radius,
-                                     perception=perception), overrides, ex.variant)
+                                     perception=perception).for_policies(policies), overrides, ex.variant)
     path, committed = _committed_results() if ex.runs_from == "results" else (None, None)
     object_set, object_set_hash = _object_set_identity(config, committed)
     digest = config.digest(object_set_hash)

@@ -103,6 +103,10 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
                  _table("sensitivity") + ("sensitivity_long.csv",) + _figure("sensitivity")),
     NotebookSpec("claims", "09_claims.ipynb", "The paper's claims, checked",
                  ("claims.csv", "claims.md")),
+    # this package's own question, not the paper's: after the paper's claims, read by nothing above
+    NotebookSpec("learned", "10_learned_policy.ipynb", "The paper's future work: a policy that learns corrections",
+                 _table("learned_curve") + _figure("learned_curve") + _table("learned_claims")
+                 + _table("learned_vs_swap") + _table("learned_causes") + _table("learned_training")),
 )
 
 

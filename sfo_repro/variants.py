@@ -145,6 +145,8 @@ def _replace(obj, fields: list[str], value, path: str):
         raise UserInputError(f"cannot set {path!r}: {type(obj).__name__} has no field {name!r} "
                              f"(fields: {', '.join(sorted(known))})")
     current = getattr(obj, name)
+    if current is None and len(fields) > 1 and "settings" in known[name].metadata:
+        current = known[name].metadata["settings"]()  # an optional group (policy.learned): its defaults
     if len(fields) > 1:
         if not dataclasses.is_dataclass(current):
             raise UserInputError(f"cannot set {path!r}: {name!r} is not a group of settings")

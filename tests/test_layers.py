@@ -44,7 +44,8 @@ MODULES = _modules()
 #: below, never one above. A package is one name (``sfo_repro.sim`` holds every
 #: ``sfo_repro.sim.*``); a module not listed fails :func:`test_every_module_has_a_layer`.
 LAYERS = (
-    ("__init__", "errors", "rng", "paths", "progress", "records", "grippers", "workcell", "jit", "paper", "portable", "contact"),
+    ("__init__", "errors", "rng", "paths", "progress", "records", "grippers", "workcell", "jit", "paper", "portable", "contact",
+     "crops"),
     ("environments", "variants", "timing", "provenance"),
     ("objects", "policies", "metrics", "stats", "attempt_log"),
     ("sim", "planner"),

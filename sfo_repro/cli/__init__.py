@@ -39,6 +39,7 @@ COMMAND_MODULES = (
     "geometry_check",
     "ceiling",
     "planner_decision",
+    "learned",
 )
 
 

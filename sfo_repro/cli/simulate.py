@@ -68,7 +68,7 @@ def run(args) -> int:
     if args.csv is not None and os.path.exists(args.csv):
         raise UserInputError(f"{args.csv} exists; choose another --csv file (nothing is overwritten)")
     config = RunConfig(env=args.env, seed=args.seed, radius=args.radius, min_radius=args.min_radius,
-                       perception=args.perception, persist_cache=args.persist_cache)
+                       perception=args.perception, persist_cache=args.persist_cache).for_policies(args.policy)
     config = apply_variant(config, args.assignments, args.variant)
     summary = run_experiment(config, args.policy, args.trials, args.out, workers=args.workers,
                              scheduler=args.scheduler, progress=not args.no_progress,

@@ -82,7 +82,17 @@ def _worker_env():
                 os.environ[k] = v
 
 
-def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str | None) -> Iterable[list[TrialResult]]:
+def map_chunks(fn, chunks: list, workers: int) -> Iterable:
+    """``fn(chunk)`` for each chunk, on the kept worker pool (serially when
+    ``workers`` is 1), yielding results as they finish; Ctrl-C as for a run.
+    ``fn`` must be a module-level function (it is pickled by name); the
+    workers have the run's start-up (kernels, Ctrl-C ignored). For studies
+    whose tasks are not a run's trials (:mod:`sfo_repro.studies.learned`)."""
+    return _chunk_map(list(chunks), workers, None, fn=fn)
+
+
+def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str | None,
+               fn=run_chunk) -> Iterable[list[TrialResult]]:
     if scheduler is not None:
         from distributed import Client, LocalCluster, as_completed
 
@@ -96,7 +106,7 @@ def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str
             client = Client(scheduler)
         taken, futures = set(), []
         try:
-            futures = client.map(run_chunk, chunks, pure=False)
+            futures = client.map(fn, chunks, pure=False)
             for fut in as_completed(futures):
                 taken.add(fut.key)
                 yield fut.result()
@@ -113,7 +123,7 @@ def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str
         return
     if workers <= 1:
         for c in chunks:
-            yield run_chunk(c)
+            yield fn(c)
         return
     from concurrent.futures import as_completed as cf_completed
     from concurrent.futures.process import BrokenProcessPool
@@ -122,7 +132,7 @@ def _chunk_map(chunks: list[tuple[TrialTask, ...]], workers: int, scheduler: str
 
     pool = worker_pool(workers)
     with _worker_env():  # the pool starts its processes on submit
-        futures = [pool.submit(run_chunk, c) for c in chunks]
+        futures = [pool.submit(fn, c) for c in chunks]
     taken = set()
     try:
         for fut in cf_completed(futures):

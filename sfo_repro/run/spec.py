@@ -102,7 +102,21 @@ class RunConfig:
         d = asdict(self)
         d["sim"] = self.sim.to_dict()
         d["planner"] = self.planner.to_dict()
+        if self.policy.learned is None:  # a run without the learned policy: its description as before
+            d["policy"].pop("learned", None)
         return _plain(d)
+
+    def for_policies(self, policies) -> "RunConfig":
+        """This description fit to run ``policies``: with ``learned`` among
+        them and no learned settings yet, the defaults
+        (:class:`~sfo_repro.policies.learned.LearnedSettings`); otherwise unchanged."""
+        from dataclasses import replace
+
+        from sfo_repro.policies import LearnedSettings
+
+        if "learned" in policies and self.policy.learned is None:
+            return replace(self, policy=replace(self.policy, learned=LearnedSettings()))
+        return self
 
     def describe(self, object_set_hash: str | None = None) -> dict:
         """Everything that decides a trial, by value: :meth:`to_dict`, the
@@ -120,6 +134,10 @@ class RunConfig:
             from sfo_repro.perception.embedding import weights_digest
 
             d["embedding_digest"] = weights_digest()
+        if self.policy.learned is not None and self.policy.learned.across:
+            from sfo_repro.policies import resolve_model
+
+            d["learned_weights_digest"] = resolve_model(self.policy.learned, self.env).digest
         data = planner_data_digest(self.planner)
         if data is not None:
             d["planner_data_digest"] = data

@@ -146,15 +146,22 @@ def no_attempt_row(env: EnvSpec, policy: str, heap, *, seed: int, trial: int, pe
     return row
 
 
-def make_heap(sim, config: RunConfig, trial: int, object_set):
+def make_heap(sim, config: RunConfig, trial: int, object_set, coding_seed: int | None = None):
     """The heap of trial ``trial``: drawn from the "heap" stream, coded from
-    the "coding" stream (placement patches from the root seed and object id)."""
+    the "coding" stream (placement patches from the root seed and object id).
+
+    coding_seed : the root seed of the heap-independent placement patches
+        (``None``: the run's own seed, as every run). The learning study
+        (:mod:`sfo_repro.studies.learned`) draws new heaps under a seed of
+        its own with the evaluation's patches: the same coded objects
+        ("the same set of SFOs"), never an evaluation heap."""
     from sfo_repro.sim.heap import choose_objects, generate_heap
 
     env = config.spec
     ids = choose_objects(env, len(object_set), trial_rng(config.seed, trial, "heap/objects"))
     return generate_heap(sim, env, object_set.objects, ids, trial_rng(config.seed, trial, "heap"),
-                         coding_rng=trial_rng(config.seed, trial, "coding"), root_seed=config.seed)
+                         coding_rng=trial_rng(config.seed, trial, "coding"),
+                         root_seed=config.seed if coding_seed is None else coding_seed)
 
 
 def code_cached_heap(config: RunConfig, trial: int, object_set, placement: dict):
@@ -270,7 +277,7 @@ def run_task(task: TrialTask, instances: dict[str, Policy] | None = None) -> Tri
         try:
             policy = (instances or {}).get(name) or make_policy(
                 name, radius=config.radius, min_radius=config.min_radius, near_radius=config.policy.near_radius,
-                matcher=getattr(perception, "matcher", None))
+                matcher=getattr(perception, "matcher", None), learned=config.policy.learned, env=config.env)
             episode = make_episode(sim, config, object_set.objects, perception)
             trial_rows, end = run_trial(episode, heap, policy, seed=config.seed, trial=task.trial,
                                         timing=config.timing, radius=config.radius)

@@ -1,0 +1,130 @@
+"""``sfo-repro train-learned`` and ``sfo-repro learning-curve``: the learned
+policy's across-heap network, and the study of whether it learns.
+
+Both run the learned policy (:mod:`sfo_repro.policies.learned`) through
+:mod:`sfo_repro.studies.learned`: training heaps are trials of the study's
+own root seed (no evaluation uses it) coded with the evaluation's placement
+patches, so the network sees the same coded objects in heaps that no
+evaluation ever uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sfo_repro.cli import name_list, nonnegative_int, positive_int
+
+
+def register(subparsers) -> None:
+    from sfo_repro.studies.learned import CURVE_ENVS, LEARN_SEED, TRAINING_SIZES
+
+    p = subparsers.add_parser(
+        "train-learned",
+        help="re-train the learned policy's across-heap network per environment (simulator + torch, minutes)",
+        description=(
+            f"Run the learned policy with its within-heap memory only on N training heaps of each environment "
+            f"(trials 0..N-1 of root seed {LEARN_SEED}, no evaluation uses it; coded with the evaluation's "
+            f"placement patches, root seed 0), keep every attempt's features and reward, and fit the "
+            f"across-heap network (one hidden layer; log-loss of the corrected log-odds; early stopping on "
+            f"every fifth heap; torch, CPU, one thread). Writes <ENV>.npz (float32 arrays, no pickle) and "
+            f"<ENV>.json (record: heaps, samples, held-out AUC, digest) to OUT. The default OUT holds the "
+            f"shipped weights that `--policy learned` uses. See environment.md, 'Learned policy'."
+        ),
+    )
+    p.add_argument("--env", type=name_list("environment", CURVE_ENVS), default=list(CURVE_ENVS), metavar="E[,E...]",
+                   help=f"environments (default: {','.join(CURVE_ENVS)})")
+    p.add_argument("--heaps", type=positive_int, default=max(TRAINING_SIZES), metavar="N",
+                   help=f"training heaps per environment (default {max(TRAINING_SIZES)}, the shipped weights)")
+    p.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
+    p.add_argument("--out", default=None, help="output folder (default: sfo_repro/weights/learned/, the shipped weights)")
+    p.add_argument("--force", action="store_true", help="overwrite existing weights in OUT")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run_train)
+
+    q = subparsers.add_parser(
+        "learning-curve",
+        help="does the learned policy learn? MPPH/SFR/POSP against training heaps, beside Markov and swap",
+        description=(
+            "For each environment: collect the largest number of training heaps once, fit one network per "
+            "size (0 = the within-heap memory alone), run the learned policy on the held-out heaps (trials "
+            "0..N-1 of root seed 0, Table II's heaps, so Markov and swap come from the same runs), and write "
+            "learning_curve.csv (metrics with 95 % bootstrap intervals), learned_vs_swap.csv (paired "
+            "differences, permutation p), learned_causes.csv (AUC of the correction for each failure cause, "
+            "objects seen or not in training) and learned_training.csv into OUT. Notebook 10 runs the same."
+        ),
+    )
+    q.add_argument("--env", type=name_list("environment", CURVE_ENVS), default=list(CURVE_ENVS), metavar="E[,E...]",
+                   help=f"environments (default: {','.join(CURVE_ENVS)})")
+    q.add_argument("--sizes", type=_sizes, default=list(TRAINING_SIZES), metavar="N[,N...]",
+                   help=f"training heaps of each point (default {','.join(map(str, TRAINING_SIZES))})")
+    q.add_argument("--heldout-heaps", type=positive_int, default=100, metavar="N",
+                   help="held-out heaps per point (default 100)")
+    q.add_argument("--resamples", type=positive_int, default=2000, help="bootstrap resamples (default 2000)")
+    q.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
+    q.add_argument("--out", required=True, help="folder for the four CSV files (nothing is overwritten)")
+    q.add_argument("--quiet", action="store_true", help="no progress bars")
+    q.set_defaults(func=run_curve)
+
+
+def _sizes(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        try:
+            out.append(nonnegative_int(part.strip()))
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"--sizes {text!r}: {exc}") from None
+    return out
+
+
+CURVE_FILES = {"curve": "learning_curve.csv", "versus_swap": "learned_vs_swap.csv",
+               "causes": "learned_causes.csv", "training": "learned_training.csv"}
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from sfo_repro.errors import UserInputError
+    from sfo_repro.paths import writable_dir
+    from sfo_repro.policies.learned import shipped_dir
+    from sfo_repro.studies.learned import train_env, write_weights
+
+    out = Path(args.out) if args.out is not None else shipped_dir()
+    for env in args.env:
+        for ext in (".npz", ".json"):
+            if (out / f"{env}{ext}").exists() and not args.force:
+                raise UserInputError(f"{out / f'{env}{ext}'} exists (use --force to overwrite)")
+    writable_dir(out)
+    for env in args.env:
+        model, _ = train_env(env, args.heaps, workers=args.workers, progress=not args.quiet)
+        model.record["command"] = f"sfo-repro train-learned --env {env} --heaps {args.heaps}"
+        from sfo_repro.policies.learned import make_model
+
+        model = make_model(model.arrays, model.record)
+        npz, rec = write_weights(model, out)
+        r = model.record
+        print(f"{env}: {r['samples']} attempts on {r['heaps']} heaps ({r['held_out_samples']} held out), "
+              f"step {r['steps_kept']} kept; held-out AUC corrected {r['held_out_auc_corrected']:.3f}, planner "
+              f"{r['held_out_auc_planner']:.3f}; wrote {npz} and {rec} (digest {model.digest})")
+    return 0
+
+
+def run_curve(args: argparse.Namespace) -> int:
+    from sfo_repro.errors import UserInputError
+    from sfo_repro.paths import writable_dir
+    from sfo_repro.studies.learned import learning_curve
+
+    out = writable_dir(args.out)
+    for name in CURVE_FILES.values():
+        if (out / name).exists():
+            raise UserInputError(f"{out / name} exists; choose another --out (nothing is overwritten)")
+    lc = learning_curve(tuple(args.env), tuple(args.sizes), args.heldout_heaps, workers=args.workers,
+                        progress=not args.quiet, n_resamples=args.resamples, n_permutations=args.resamples)
+    for attr, name in CURVE_FILES.items():
+        getattr(lc, attr).to_csv(out / name, index=False)
+    vs = lc.versus_swap
+    for _, r in vs.iterrows():
+        print(f"{r['env']:>9} after {int(r['training_heaps']):>3} heaps: learned - swap MPPH {r['mpph_diff']:+.1f} "
+              f"[{r['mpph_diff_low']:+.1f}, {r['mpph_diff_high']:+.1f}], SFR {r['sfr_diff']:+.3f} "
+              f"[{r['sfr_diff_low']:+.3f}, {r['sfr_diff_high']:+.3f}]")
+    print(f"wrote {', '.join(CURVE_FILES.values())} to {out}", file=sys.stderr)
+    return 0
