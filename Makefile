@@ -13,7 +13,8 @@ LAB_ROOT   := $(shell [ "$$(id -u)" = 0 ] && echo --allow-root)
 SIM_TESTS  ?= tests/test_sim_world.py tests/test_sim_outcome.py tests/test_sim_coding.py tests/test_planner.py \
               tests/test_suction_kernel.py tests/test_jaw_kernel.py tests/test_cem_kernel.py tests/test_policies.py \
               tests/test_runner.py tests/test_cache_persistence.py tests/test_perception.py tests/test_egad.py \
-              tests/test_conformance.py tests/test_jaw_sampler.py tests/test_ceiling.py
+              tests/test_conformance.py tests/test_jaw_sampler.py tests/test_ceiling.py tests/test_learned.py \
+              tests/test_learned_runs.py
 
 .PHONY: install test test-portable reproduce statistics reproduce-quick lab bench crosscheck clean-cache help
 

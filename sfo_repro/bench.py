@@ -142,7 +142,7 @@ def time_env(worlds: _Worlds, env_name: str, mode: str, settings: BenchSettings,
     from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
 
     naive = mode == "naive"
-    config = RunConfig(env=env_name, seed=settings.seed)
+    config = RunConfig(env=env_name, seed=settings.seed).for_policies(settings.policies)
     env = config.spec
     sim = worlds.sims[mode]
     object_set = worlds.objects(env.object_set)
@@ -227,7 +227,7 @@ def time_scaling(settings: BenchSettings) -> dict:
     """Wall seconds of ``run_experiment`` with 1 and 2 workers (same trials)."""
     from sfo_repro.run import RunConfig, run_experiment
 
-    config = RunConfig(env=settings.scaling_env, seed=settings.seed)
+    config = RunConfig(env=settings.scaling_env, seed=settings.seed).for_policies(settings.policies)
     out = {"env": settings.scaling_env, "heaps": settings.scaling_trials,
            "trials": settings.scaling_trials * len(settings.policies), "load_average_before": os.getloadavg()[0]}
     for workers in (1, 2):
@@ -259,7 +259,7 @@ def time_memory(worlds: _Worlds, settings: BenchSettings, tick: Callable[[], Non
     from sfo_repro.perception import make_perception
     from sfo_repro.run import RunConfig, make_episode, make_heap, run_trial
 
-    config = RunConfig(env=settings.memory_env, seed=settings.seed + 1)
+    config = RunConfig(env=settings.memory_env, seed=settings.seed + 1).for_policies(settings.policies)
     env = config.spec
     sim = worlds.sims["optimised"]
     object_set = worlds.objects(env.object_set)

@@ -12,8 +12,9 @@ after partial ``--only`` runs at different commits.
 
 Notebooks run in the order of :data:`NOTEBOOKS`, which is also their file
 numbering: the sensitivity study (08) and then the claims notebook (09) run
-last because they read the runs of the others (claims reads 07's perception
-runs and 08's variant runs through the shared cache).
+after the others because they read their runs (claims reads 07's perception
+runs and 08's variant runs through the shared cache); the learned policy (10),
+this package's own question, reads none of them and comes last.
 
 What a reader opens: each executed copy, and beside it an HTML rendering
 (``<out>/notebooks/<stem>.html``, nbconvert, figures embedded), readable
@@ -106,7 +107,8 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
     # this package's own question, not the paper's: after the paper's claims, read by nothing above
     NotebookSpec("learned", "10_learned_policy.ipynb", "The paper's future work: a policy that learns corrections",
                  _table("learned_curve") + _figure("learned_curve") + _table("learned_claims")
-                 + _table("learned_vs_swap") + _table("learned_causes") + _table("learned_training")),
+                 + _table("learned_vs_swap") + _table("learned_causes") + _table("learned_training")
+                 + _table("learned_sensitivity") + _table("learned_robustness")),
 )
 
 

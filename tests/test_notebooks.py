@@ -109,7 +109,9 @@ def test_perception_tables(quick_run):
 
 def test_claims_runs_after_the_notebooks_it_reads():
     order = [nb.name for nb in NOTEBOOKS]
-    assert order[-1] == "claims" and order.index("perception") < order.index("claims")
+    # claims follows every notebook of the paper; only this package's own question (learned) comes after,
+    # and it reads nothing claims writes
+    assert order[-2:] == ["claims", "learned"] and order.index("perception") < order.index("claims")
     # and the file numbering says the same order, so a newcomer reads them in it
     files = [nb.file for nb in NOTEBOOKS]
     assert files == sorted(files)

@@ -50,6 +50,12 @@ TINY: dict[str, list[str]] = {
         [f"{SFO} calibrate-planner --out {{tmp}}/calibration.json --heaps 1 --draws 1"],
     "sfo-repro train-gqcnn --out /tmp/gqcnn":
         [f"{SFO} train-gqcnn --out {{tmp}}/gqcnn --heaps 1 --heldout-heaps 1 --egad-heaps 0 --epochs 1 --quiet"],
+    "sfo-repro simulate --env placement --policy learned,swap --trials 50 --workers 2 --out runs/learned":
+        [f"{SFO} simulate --env placement --policy learned,swap --trials 1 --out runs/learned"],
+    "sfo-repro train-learned --env placement --heaps 300 --out /tmp/learned":
+        [f"{SFO} train-learned --env placement --heaps 2 --out {{tmp}}/learned --quiet"],
+    "sfo-repro learning-curve --env placement --heldout-heaps 100 --workers 2 --out /tmp/curve":
+        [f"{SFO} learning-curve --env placement --sizes 0,2 --heldout-heaps 1 --resamples 100 --out {{tmp}}/curve --quiet"],
     "sfo-repro render --env both --seed 3 --out heap.png": [f"{SFO} render --env both --seed 3 --out heap.png"],
     "sfo-repro objects info --set egad --json": [f"{SFO} objects info --set egad --json"],
     # the full quick reproduction is run once, by tests/test_notebooks.py's quick_run fixture,

@@ -80,8 +80,10 @@ class LearnedSettings:
     within : the within-heap memory (look-alike evidence of this heap's attempts).
     across : the across-heap correction network.
     weights : ``"shipped"`` (``sfo_repro/weights/learned/<env>.npz``, trained by
-        ``sfo-repro train-learned``) or the 16-hex digest of weights written by
-        the learning study into the cache (``<cache>/learned/weights/<digest>.npz``).
+        ``sfo-repro train-learned``) or the 16-hex digest of weights: written by
+        the learning study into the cache (``<cache>/learned/weights/<digest>.npz``),
+        or a shipped network's (another environment's: the sensitivity study runs
+        ``egad_prisms`` with ``egad``'s).
     prior : pseudo-attempts of the within-heap prior (``a`` above).
     bandwidth : look-alike kernel width (``bandwidth`` above).
     """
@@ -271,9 +273,16 @@ def resolve_model(settings: LearnedSettings, env: str) -> CorrectionModel | None
                                  "--set policy.learned.across=false")
         return load_model(stem)
     stem = cache_weights_dir() / settings.weights
-    if not stem.with_suffix(".npz").exists():
-        raise UserInputError(f"no learned-policy weights with digest {settings.weights} in {cache_weights_dir()}")
-    return load_model(stem)
+    if stem.with_suffix(".npz").exists():
+        return load_model(stem)
+    for rec in sorted(shipped_dir().glob("*.json")):  # a shipped network named by its digest (another set's)
+        try:
+            if json.loads(rec.read_text()).get("digest") == settings.weights:
+                return load_model(rec.with_suffix(""))
+        except (OSError, ValueError):
+            continue
+    raise UserInputError(f"no learned-policy weights with digest {settings.weights} in {cache_weights_dir()} "
+                         f"or among the shipped ones ({shipped_dir()})")
 
 
 # ---------------------------------------------------------------------- policy

@@ -39,14 +39,18 @@ def direction(diff: float, low: float, high: float, better: int) -> str:
     return "inconclusive"
 
 
-def learned_claims(versus_swap: pd.DataFrame, training_heaps: int | None = None) -> pd.DataFrame:
+def learned_claims(versus_swap: pd.DataFrame, training_heaps: int | None = None,
+                   robustness: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per environment and metric (SFR, MPPH) at ``training_heaps``
     (``None``: the largest size): ``claim``, ``question``, the difference with
-    its interval and permutation p, the swap and learned means, ``verdict``, ``source``."""
+    its interval and permutation p, the swap and learned means, ``verdict``,
+    ``source``; with ``robustness`` (:func:`robustness_of`) also ``robust`` and
+    ``differs_under`` (empty for an environment the sensitivity study does not run)."""
     vs = versus_swap
     if not len(vs):
         return pd.DataFrame(columns=["claim", "env", "training_heaps", "metric", "question", "learned", "swap",
-                                     "difference", "low", "high", "p", "n_pairs", "verdict", "source"])
+                                     "difference", "low", "high", "p", "n_pairs", "verdict", "robust",
+                                     "differs_under", "source"])
     size = int(vs["training_heaps"].max()) if training_heaps is None else int(training_heaps)
     rows = []
     for _, r in vs[vs["training_heaps"] == size].iterrows():
@@ -61,9 +65,16 @@ def learned_claims(versus_swap: pd.DataFrame, training_heaps: int | None = None)
                 "low": r[f"{metric}_diff_low"], "high": r[f"{metric}_diff_high"], "p": r[f"p_{metric}"],
                 "n_pairs": int(r["n_pairs"]),
                 "verdict": direction(r[f"{metric}_diff"], r[f"{metric}_diff_low"], r[f"{metric}_diff_high"], better),
-                "source": SOURCE,
+                "robust": None, "differs_under": None, "source": SOURCE,
             })
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    if robustness is not None and len(robustness):
+        rob = robustness.set_index(["env", "metric"])
+        for i, r in out.iterrows():
+            if (r["env"], r["metric"]) in rob.index:
+                out.at[i, "robust"] = bool(rob.loc[(r["env"], r["metric"]), "robust"])
+                out.at[i, "differs_under"] = rob.loc[(r["env"], r["metric"]), "differs_under"]
+    return out
 
 
 def learning_curve_figure(curve: pd.DataFrame, metrics=("mpph", "sfr", "posp")) -> plt.Figure:
@@ -134,3 +145,85 @@ def causes_markdown(causes: pd.DataFrame) -> str:
                      f"{r['auc_correction_high']:.3f}], of the corrected probability {r['auc_corrected']:.3f}, "
                      f"of the planner's quality {r['auc_planner']:.3f}")
     return "\n".join(lines)
+
+
+def findings_facts(claims: pd.DataFrame, causes: pd.DataFrame) -> list[str]:
+    """The closing cell's sentences: the verdicts counted, and per cause the
+    correction's AUC (all objects), from the tables themselves."""
+    facts = []
+    if len(claims):
+        size = int(claims["training_heaps"].iloc[0])
+        for metric in ("sfr", "mpph"):
+            sub = claims[claims["metric"] == metric]
+            counts = sub["verdict"].value_counts()
+            facts.append(f"{LABELS[metric]}, learned ({size} training heaps) against swap over {len(sub)} environments: "
+                         + ", ".join(f"{v} in {n} ({', '.join(sub.loc[sub['verdict'] == v, 'env'])})"
+                                     for v, n in counts.items()) + ".")
+    if len(causes):
+        for cause, g in causes[causes["objects"] == "all"].groupby("cause", sort=True):
+            facts.append(f"Failures by {cause}: AUC of the learned correction "
+                         + ", ".join(f"{r['auc_correction']:.2f} in {r['env']}" for _, r in g.iterrows())
+                         + " (0.5: the depth image does not tell them from successes).")
+    return facts
+
+
+def learned_sensitivity(n_trials: int, execution=None, variants=None, *, rng=None, n_resamples: int = 2000,
+                        n_permutations: int = 2000) -> pd.DataFrame:
+    """Learned (its shipped network, trained in the default world) against swap
+    under each variant of the sensitivity study (:data:`sfo_repro.report.sensitivity.SENSITIVITY_VARIANTS`),
+    in Table II's environments, on ``n_trials`` paired heaps (cached runs; swap's
+    are the sensitivity study's own). The network is not re-trained per
+    variant: the question is whether its verdict survives a world that differs
+    from the one it learned in. ``egad_prisms`` runs that set with egad's
+    network. One row per (variant, env, metric): learned, swap, difference,
+    interval, p, verdict (:func:`direction`), ``n_pairs``."""
+    import dataclasses
+
+    from sfo_repro.experiments import Execution, simulate
+    from sfo_repro.metrics import per_trial_table
+    from sfo_repro.policies.learned import LearnedSettings, resolve_model
+    from sfo_repro.report.runs import PAPER
+    from sfo_repro.report.sensitivity import EGAD_SET_VARIANT, SENSITIVITY_VARIANTS
+    from sfo_repro.rng import as_generator
+    from sfo_repro.stats import comparison_table
+
+    rng = as_generator(rng)
+    ex = dataclasses.replace(Execution() if execution is None else execution, variant=None)
+    variants = SENSITIVITY_VARIANTS if variants is None else tuple(variants)
+    rows = []
+    for variant in ("default",) + tuple(variants):
+        for env in PAPER.table2_envs:
+            overrides = None
+            run_env, vex = env, dataclasses.replace(ex, variant=None if variant in ("default", EGAD_SET_VARIANT) else variant)
+            if variant == EGAD_SET_VARIANT:
+                if env != "egad":
+                    continue
+                run_env = "egad_prisms"
+                overrides = [f"policy.learned.weights={resolve_model(LearnedSettings(), 'egad').digest}"]
+            learned = simulate(run_env, ["learned"], n_trials, vex, overrides=overrides)
+            swap = simulate(run_env, ["swap"], n_trials, vex)
+            pt = per_trial_table(pd.concat([learned, swap], ignore_index=True))
+            cmp = comparison_table(pt, rng=rng.spawn(1)[0], baseline="swap", n_resamples=n_resamples,
+                                   n_permutations=n_permutations)
+            for _, r in cmp.iterrows():
+                for metric in ("sfr", "mpph"):
+                    rows.append({"variant": variant, "env": env, "metric": metric,
+                                 "learned": r[f"{metric}_policy"], "swap": r[f"{metric}_baseline"],
+                                 "difference": r[f"{metric}_diff"], "low": r[f"{metric}_diff_low"],
+                                 "high": r[f"{metric}_diff_high"], "p": r[f"p_{metric}"], "n_pairs": int(r["n_pairs"]),
+                                 "verdict": direction(r[f"{metric}_diff"], r[f"{metric}_diff_low"],
+                                                      r[f"{metric}_diff_high"], BETTER[metric])})
+    return pd.DataFrame(rows)
+
+
+def robustness_of(sensitivity: pd.DataFrame) -> pd.DataFrame:
+    """Per (env, metric): the verdict under the default model at the sensitivity
+    scale, whether every variant gives the same (``robust``), and the variants that differ."""
+    rows = []
+    for (env, metric), g in sensitivity.groupby(["env", "metric"], sort=False):
+        base = g.loc[g["variant"] == "default", "verdict"]
+        base = base.iloc[0] if len(base) else None
+        flips = [v for v, d in zip(g["variant"], g["verdict"]) if v != "default" and d != base]
+        rows.append({"env": env, "metric": metric, "default_verdict": base, "variants": int((g["variant"] != "default").sum()),
+                     "robust": not flips, "differs_under": ", ".join(flips)})
+    return pd.DataFrame(rows)
