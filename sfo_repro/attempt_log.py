@@ -45,6 +45,20 @@ Choices the paper leaves open (pinned by ``tests/test_attempt_log.py``):
   else. Such a row reads back with ``success`` False and adds no attempt.
 - A file is read as Parquet when its name ends in ``.parquet`` or ``.pq``,
   otherwise as UTF-8 CSV (a byte-order mark is accepted).
+- The learned group (``depth_image``, ``grasp_row``, ``grasp_col``,
+  ``grasp_depth_m``, ``grasp_angle_rad``, ``approach_angle_rad``,
+  ``grasp_width_m``, with ``quality``) is all or nothing per row: a row that
+  gives any of them but ``quality`` must give ``depth_image``, ``grasp_row``,
+  ``grasp_col``, ``grasp_depth_m``, ``quality`` and ``gripper`` (the angles
+  and the width default to 0), and must not be an attempt-0 row. ``quality``
+  alone does not start the group, because the simulator writes it on every
+  attempt (it is then any finite number; with the group, 0 to 1). The image
+  path is relative to the log's folder (or absolute); the validator opens
+  each image once, memory-mapped, and checks that it exists, loads without
+  pickle, is a non-empty 2-D float array and holds the grasp centre
+  (``0 <= grasp_row <= H - 1``, ``0 <= grasp_col <= W - 1``); that the image
+  holds a valid depth at all is checked when it is read whole
+  (:func:`learned_inputs`).
 """
 
 from __future__ import annotations
@@ -76,7 +90,9 @@ class Column:
     minimum : smallest allowed value (numbers only); ``strict`` makes it exclusive.
     nonempty : a string column whose cells may not be empty.
     group : ``"core"`` (required), ``"physical"`` (optional, in the physical
-        template) or ``"sim"`` (written by the simulator).
+        template), ``"learned"`` (optional, in the template: a physical
+        attempt's depth image and grasp, which train the learned policy,
+        :func:`learned_inputs`) or ``"sim"`` (written by the simulator).
     example : the template's example cells, one per example row.
     """
 
@@ -134,11 +150,31 @@ COLUMNS: tuple[Column, ...] = (
            example=("porous_surface", "porous_surface", "", "", "")),
     Column("notes", "str", False, "free text",
            example=("", "", "picked with the jaw", "", "no grasp found at the first step")),
+    Column("depth_image", "str", False,
+           "the attempt's depth image: path, relative to the log's folder, of a .npy 2-D float array (H x W, "
+           "metres; NaN or <= 0 = missing) taken before the attempt; with the grasp columns it lets the log train "
+           "the learned policy (sfo-repro train-learned --from-csv)", group="learned", example=("",) * 5),
+    Column("grasp_row", "float", False, "image row of the grasp centre in depth_image, pixels (0 to H - 1)",
+           group="learned", example=("",) * 5),
+    Column("grasp_col", "float", False, "image column of the grasp centre in depth_image, pixels (0 to W - 1)",
+           group="learned", example=("",) * 5),
+    Column("grasp_depth_m", "float", False, "camera depth of the grasp centre, metres (along the optical axis)",
+           minimum=0.0, strict=True, group="learned", example=("",) * 5),
+    Column("grasp_angle_rad", "float", False,
+           "image angle of the jaw's closing axis, radians (atan2 of its d row, d col); 0 or empty for suction",
+           group="learned", example=("",) * 5),
+    Column("approach_angle_rad", "float", False,
+           "angle between the approach direction and the camera's optical axis, radians (0 to pi/2; empty = 0)",
+           minimum=0.0, group="learned", example=("",) * 5),
+    Column("grasp_width_m", "float", False, "the jaw's planned opening, metres; 0 or empty for suction",
+           minimum=0.0, group="learned", example=("",) * 5),
     Column("seed", "int", False, "root seed of the simulated run", minimum=0, group="sim"),
     Column("x", "float", False, "grasp point x, world frame, metres", group="sim"),
     Column("y", "float", False, "grasp point y, world frame, metres", group="sim"),
     Column("z", "float", False, "grasp point z, world frame, metres (bin floor at 0)", group="sim"),
-    Column("quality", "float", False, "planner's predicted grasp quality (nominally 0 to 1)", group="sim"),
+    Column("quality", "float", False,
+           "planner's predicted grasp quality (nominally 0 to 1; the simulator writes it on every attempt); "
+           "0 to 1 on a row that gives depth_image", group="learned", example=("",) * 5),
     Column("pixel_row", "int", False, "image row of the grasp point, pixels", minimum=0, group="sim"),
     Column("pixel_col", "int", False, "image column of the grasp point, pixels", minimum=0, group="sim"),
     Column("plan_s", "float", False, "planning time of the attempt, seconds (modelled)", minimum=0.0, group="sim"),
@@ -185,10 +221,10 @@ def column_table_markdown(names: Sequence[str] | None = None) -> str:
 
 
 def template_csv() -> str:
-    """A physical-trial CSV template: the required and physical columns, with
-    example rows (three attempts of one Markov trial, one swap attempt, and a
+    """A physical-trial CSV template: the required, physical and learned
+    columns (the learned ones empty), with example rows (three attempts of one Markov trial, one swap attempt, and a
     cluster trial with no attempts: attempt 0, success empty)."""
-    cols = [c for c in COLUMNS if c.group in ("core", "physical")]
+    cols = [c for c in COLUMNS if c.group != "sim"]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow([c.name for c in cols])
@@ -555,6 +591,98 @@ def _failure_mode_check(parsed, ok, lines, raw, out) -> None:
 
 
 # ---------------------------------------------------------------------------
+# the learned group: a physical attempt's depth image and grasp
+
+
+#: Columns that, given on a row, make it an attempt the learned policy can train on.
+LEARNED_TRIGGERS: tuple[str, ...] = tuple(c.name for c in COLUMNS if c.group == "learned" and c.name != "quality")
+#: What such a row must then give (the rest of the group defaults to 0).
+LEARNED_REQUIRED: tuple[str, ...] = ("depth_image", "grasp_row", "grasp_col", "grasp_depth_m", "quality", "gripper")
+
+
+def _depth_image_shape(path: Path) -> tuple[tuple[int, int] | None, str]:
+    """(shape, '') of a loadable 2-D float ``.npy`` image, or (None, what is wrong).
+    Reads the header only (memory-mapped)."""
+    if not path.is_file():
+        return None, f"no such file: {path}"
+    try:
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001 -- any reader failure is a format problem
+        return None, f"{path} is not a NumPy .npy array ({type(exc).__name__}: {exc})"
+    if not isinstance(arr, np.ndarray):  # an .npz archive
+        arr.close()
+        return None, f"{path} is a .npz archive; save one array with numpy.save"
+    shape, dtype = arr.shape, arr.dtype
+    del arr
+    if len(shape) != 2 or not np.issubdtype(dtype, np.floating) or 0 in shape:
+        return None, (f"{path} must hold a non-empty 2-D float array (H x W, metres), not a "
+                      f"{'x'.join(map(str, shape)) or 'scalar'} {dtype} array")
+    return (int(shape[0]), int(shape[1])), ""
+
+
+def _learned_check(parsed, ok, lines, raw: pd.DataFrame, out: _Problems, base_dir: Path) -> None:
+    """The learned group's rules (module docstring): all-or-nothing per row,
+    the image exists and is a 2-D float array, the grasp centre lies inside it,
+    quality in [0, 1], the approach angle in [0, pi/2]."""
+    present = [c for c in LEARNED_TRIGGERS if c in raw]
+    if not present:
+        return
+    cells = {c: _text(raw[c]).to_numpy() for c in present}
+    given = np.zeros(len(lines), bool)
+    for c in present:
+        given |= cells[c] != ""
+    if not given.any():
+        return
+    attempt0 = ok["attempt"] & (np.where(ok["attempt"], parsed["attempt"], -1) == 0)
+    for i in np.flatnonzero(given & attempt0):
+        c = next(c for c in present if cells[c][i] != "")
+        out.add(lines[i], c, "set on an attempt-0 row (a trial with no attempts has no grasp); leave it empty",
+                raw[c].iloc[i])
+    rows = given & ~attempt0
+    first = int(lines[np.flatnonzero(rows)[0]]) if rows.any() else None
+    need = ", ".join(LEARNED_REQUIRED)
+    for c in LEARNED_REQUIRED:
+        if c not in raw:
+            if first is not None:
+                out.add(1, c, f"missing from the header, but rows give the learned columns (first on line {first}), "
+                        f"and each such row needs {need}", ",".join(raw.columns))
+            continue
+        for i in np.flatnonzero(rows & (_text(raw[c]).to_numpy() == "")):
+            named = ", ".join(x for x in present if cells[x][i] != "")
+            out.add(lines[i], c, f"empty, but the row gives {named}: a row with the learned columns needs {need}",
+                    raw[c].iloc[i])
+    if "quality" in parsed:
+        q = parsed["quality"]
+        with np.errstate(invalid="ignore"):
+            bad = rows & ok["quality"] & ((q < 0) | (q > 1))
+        for i in np.flatnonzero(bad):
+            out.add(lines[i], "quality", "must be between 0 and 1 on a row with the learned columns (the planner's "
+                    "predicted success probability)", raw["quality"].iloc[i])
+    if "approach_angle_rad" in parsed:
+        a = parsed["approach_angle_rad"]
+        with np.errstate(invalid="ignore"):
+            bad = ok["approach_angle_rad"] & (a > np.pi / 2)
+        for i in np.flatnonzero(bad):
+            out.add(lines[i], "approach_angle_rad", "must be between 0 and pi/2 (1.5708) radians",
+                    raw["approach_angle_rad"].iloc[i])
+    if "depth_image" not in parsed:
+        return
+    shapes: dict[Path, tuple[tuple[int, int] | None, str]] = {}
+    for i in np.flatnonzero(ok["depth_image"] & ~attempt0):
+        path = base_dir / parsed["depth_image"][i]
+        if path not in shapes:
+            shapes[path] = _depth_image_shape(path)
+        shape, what = shapes[path]
+        if shape is None:
+            out.add(lines[i], "depth_image", what, raw["depth_image"].iloc[i])
+            continue
+        for c, size, axis in (("grasp_row", shape[0], "rows"), ("grasp_col", shape[1], "columns")):
+            if c in parsed and ok[c][i] and not 0 <= parsed[c][i] <= size - 1:
+                out.add(lines[i], c, f"the grasp centre lies outside the depth image ({axis} 0 to {size - 1} of "
+                        f"{path.name}, {shape[0]} x {shape[1]})", raw[c].iloc[i])
+
+
+# ---------------------------------------------------------------------------
 # the public reading API
 
 
@@ -607,6 +735,7 @@ def _read(path: Path, parquet: bool | None = None) -> tuple[pd.DataFrame | None,
                                               may_be_empty=no_attempts)
     _cross_row_checks(parsed, ok, raw.lines, raw.frame, out)
     _failure_mode_check(parsed, ok, raw.lines, raw.frame, out)
+    _learned_check(parsed, ok, raw.lines, raw.frame, out, path.parent)
     problems = out.lines()
     if problems:
         return None, problems, raw.lines
@@ -765,3 +894,108 @@ def write_parquet(df: pd.DataFrame, path: str | os.PathLike, *, overwrite: bool 
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+# ---------------------------------------------------------------------------
+# a physical log as the learned policy's experience
+
+
+def _has_learned(log: pd.DataFrame) -> np.ndarray:
+    """(n,) bool: rows that hold the learned group (an attempt with its depth image)."""
+    if "depth_image" not in log:
+        return np.zeros(len(log), bool)
+    text = log["depth_image"].astype(object).where(log["depth_image"].notna(), "").astype(str).str.strip()
+    return ((text != "") & (log["attempt"].to_numpy() > 0)).to_numpy()
+
+
+def learned_grippers(log: pd.DataFrame, env_grippers: Sequence[str] = ()) -> tuple[tuple[str, ...], str]:
+    """The grippers of the one-hot of a log's learned rows, and where they come
+    from: ``env_grippers`` in their order (``"env"``) when every gripper of
+    those rows is one of them, so that a policy of that environment reads the
+    same feature columns; otherwise the rows' distinct names, sorted (``"log"``)."""
+    used = sorted({str(g) for g in log.loc[_has_learned(log), "gripper"]} if "gripper" in log else set())
+    if used and set(used) <= set(env_grippers):
+        return tuple(env_grippers), "env"
+    return tuple(used), "log"
+
+
+def learned_inputs(log: pd.DataFrame, base_dir: str | os.PathLike | None, grippers: Sequence[str], *,
+                   progress: bool = False) -> dict[str, np.ndarray]:
+    """The learned policy's experience from a validated log's attempts that
+    hold the learned group (``depth_image`` ... ``quality``; other rows are
+    skipped), in the arrays :func:`sfo_repro.studies.learned.train_correction`
+    reads.
+
+    log : :func:`load_logs` / :func:`read_attempt_log` output.
+    base_dir : the folder relative ``depth_image`` paths start from; ``None``:
+        the folder of each row's ``source`` file (a directory ``source``:
+        the directory itself).
+    grippers : the one-hot's gripper names, in order (:func:`learned_grippers`).
+
+    Returns ``X`` (n, F) float64 (:func:`~sfo_repro.policies.learned.grasp_features`:
+    the image's missing pixels, NaN or <= 0, read as its largest valid depth),
+    ``U`` (n, 256) the look-alike vectors, ``gripper`` (n,) int64 index into
+    ``grippers``, ``logit_q`` (n,) the log-odds of ``quality``, ``reward`` (n,)
+    0/1 float64, ``trial`` (n,) int64 heap index 0, 1, ... per trial
+    (:data:`TRIAL_KEYS` present in ``log``) in order of first appearance.
+    Raises :class:`UserInputError` if no row holds the group, a row's gripper
+    is not in ``grippers``, or an image holds no valid depth.
+    """
+    from sfo_repro.policies.learned import grasp_features, logit
+    from sfo_repro.progress import tqdm
+
+    has = _has_learned(log)
+    if not has.any():
+        raise UserInputError(
+            f"none of the log's {int((log['attempt'] > 0).sum())} attempts gives the learned columns "
+            f"({', '.join(LEARNED_REQUIRED)}), which training the learned policy needs (data/physical/README.md, "
+            "'Train the learned policy')")
+    sub = log.loc[has].reset_index(drop=True)
+    grippers = tuple(grippers)
+    unknown = sorted({str(g) for g in sub["gripper"]} - set(grippers)) if "gripper" in sub else ["(no gripper column)"]
+    if unknown:
+        raise UserInputError(f"gripper(s) {', '.join(unknown)} of the log are not among the grippers {grippers}")
+    if base_dir is None and "source" not in sub:
+        raise UserInputError("the log has no source column: give the folder relative depth_image paths start from")
+
+    def image_path(text: str, source) -> Path:
+        p = Path(text.strip())
+        if p.is_absolute():
+            return p
+        if base_dir is not None:
+            return Path(base_dir) / p
+        src = Path(source)
+        return (src if src.is_dir() else src.parent) / p
+
+    def zero(name: str) -> np.ndarray:
+        if name not in sub:
+            return np.zeros(len(sub))
+        return np.nan_to_num(sub[name].astype("float64").to_numpy(), nan=0.0)
+
+    angle, approach, width = zero("grasp_angle_rad"), zero("approach_angle_rad"), zero("grasp_width_m")
+    rows = sub["grasp_row"].astype("float64").to_numpy()
+    cols = sub["grasp_col"].astype("float64").to_numpy()
+    depth_m = sub["grasp_depth_m"].astype("float64").to_numpy()
+    quality = sub["quality"].astype("float64").to_numpy()
+    g_index = np.array([grippers.index(str(g)) for g in sub["gripper"]], np.int64)
+    sources = sub["source"].to_numpy() if "source" in sub else [None] * len(sub)
+    paths = [image_path(str(t), s) for t, s in zip(sub["depth_image"], sources)]
+    xs, us = [], []
+    current, image, fill = None, None, 0.0
+    for i in tqdm(range(len(sub)), desc="depth images", unit="attempt", disable=not progress, leave=False):
+        if paths[i] != current:
+            current = paths[i]
+            image = np.array(np.load(current, allow_pickle=False), dtype=np.float64)
+            image[~(np.isfinite(image) & (image > 0))] = np.nan
+            if not np.isfinite(image).any():
+                raise UserInputError(f"{current}: the depth image holds no valid depth (every pixel NaN or <= 0)")
+            fill = float(np.nanmax(image))
+        x, u = grasp_features(image, fill, (rows[i], cols[i]), angle[i], depth_m[i], quality=quality[i],
+                              approach_angle=approach[i], width=width[i], gripper=g_index[i],
+                              n_grippers=len(grippers))
+        xs.append(x)
+        us.append(u)
+    keys = [k for k in TRIAL_KEYS if k in sub]
+    return {"X": np.stack(xs), "U": np.stack(us), "gripper": g_index, "logit_q": logit(quality),
+            "reward": sub["success"].to_numpy(bool).astype(np.float64),
+            "trial": sub.groupby(keys, sort=False).ngroup().to_numpy(np.int64)}
