@@ -719,8 +719,10 @@ def _typed_frame(raw: _RawTable, parsed: dict[str, np.ndarray]) -> pd.DataFrame:
     return frame
 
 
-def _read(path: Path, parquet: bool | None = None) -> tuple[pd.DataFrame | None, list[str], np.ndarray]:
-    """(typed frame or None, problems, lines). ``parquet=None`` decides by suffix."""
+def _read(path: Path, parquet: bool | None = None,
+          image_dir: Path | None = None) -> tuple[pd.DataFrame | None, list[str], np.ndarray]:
+    """(typed frame or None, problems, lines). ``parquet=None`` decides by suffix;
+    relative ``depth_image`` paths start from ``image_dir`` (None: the file's folder)."""
     out = _Problems(str(path))
     parquet = _is_parquet(path) if parquet is None else parquet
     raw = _read_parquet_raw(path, out) if parquet else _read_csv_raw(path, out)
@@ -735,7 +737,7 @@ def _read(path: Path, parquet: bool | None = None) -> tuple[pd.DataFrame | None,
                                               may_be_empty=no_attempts)
     _cross_row_checks(parsed, ok, raw.lines, raw.frame, out)
     _failure_mode_check(parsed, ok, raw.lines, raw.frame, out)
-    _learned_check(parsed, ok, raw.lines, raw.frame, out, path.parent)
+    _learned_check(parsed, ok, raw.lines, raw.frame, out, path.parent if image_dir is None else Path(image_dir))
     problems = out.lines()
     if problems:
         return None, problems, raw.lines
@@ -788,14 +790,16 @@ def _log_files(path: Path) -> list[Path]:
     return files
 
 
-def validate_files(paths: Iterable[str | os.PathLike]) -> list[str]:
+def validate_files(paths: Iterable[str | os.PathLike], *, image_dir: str | os.PathLike | None = None) -> list[str]:
     """Every problem of every file (directories: their Parquet files), as
     ``FILE:LINE: column 'name': what is wrong (got 'value')`` lines; an empty
-    list means all files are valid."""
+    list means all files are valid. ``image_dir``: the folder relative
+    ``depth_image`` paths start from (None: each file's own folder; a file
+    about to be copied elsewhere is checked against its destination)."""
     problems: list[str] = []
     for path in paths:
         for file in _log_files(Path(path)):
-            problems.extend(_read(file)[1])
+            problems.extend(_read(file, image_dir=None if image_dir is None else Path(image_dir))[1])
     return problems
 
 

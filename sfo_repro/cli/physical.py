@@ -89,6 +89,13 @@ def run_add(args) -> int:
     if problems:
         raise LogFormatError(problems)
     directory = _directory(args)
+    if directory.resolve() != src.parent.resolve():
+        # its depth images (the learned columns) are read relative to the folder the copy will be in
+        problems = validate_files([src], image_dir=directory)
+        if problems:
+            raise LogFormatError(problems + [
+                f"{src}: its depth_image paths are relative to the CSV's folder and would not resolve from "
+                f"{directory}: copy the images there first (keeping their relative paths), or write absolute paths"])
     directory.mkdir(parents=True, exist_ok=True)
     dest = directory / name
     if dest.exists():
