@@ -39,7 +39,8 @@ COMMAND_MODULES = (
     "geometry_check",
     "ceiling",
     "planner_decision",
-    "learned",
+    "train_learned",
+    "learning_curve",
 )
 
 
