@@ -91,7 +91,9 @@ PARAMETERS: dict[str, tuple[NotebookParam, ...]] = {
                   NotebookParam("sensitivity_trials", int, minimum=1, full=PAPER.sensitivity_trials,
                                 quick=_QUICK_SENSITIVITY),
                   NotebookParam("plain_trials", int, minimum=1, full=PAPER.plain_trials, quick=4)),
-    "10_learned_policy": (OUT_DIR, NotebookParam("envs", list, full=["type", "placement", "both", "egad", "physical"]),
+    # quick: one coded suction environment and the physical emulation (suction and jaw, porous objects)
+    "10_learned_policy": (OUT_DIR, NotebookParam("envs", list, full=["type", "placement", "both", "egad", "physical"],
+                                                 quick=["placement", "physical"]),
                           NotebookParam("sizes", list, full=[0, 10, 30, 100, 300], quick=[0, 2]),
                           NotebookParam("heldout_heaps", int, minimum=1, full=100, quick=2), SEED, WORKERS, RESAMPLES,
                           NotebookParam("sensitivity_trials", int, minimum=1, full=PAPER.sensitivity_trials,
