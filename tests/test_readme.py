@@ -278,3 +278,19 @@ def test_readme_states_no_claims_count_outside_the_generated_block():
     section = text[text.index("## Results"):text.index("## How long it takes")]
     outside = section.replace(readme.current_block(README), "")
     assert not re.search(r"\b\d+ (of \d+ )?claims\b", outside), re.findall(r"[^.]*\b\d+ (?:of \d+ )?claims\b", outside)
+
+
+def test_learned_bullet_hand_computed():
+    import pandas as pd
+
+    from sfo_repro.report import readme
+
+    own = pd.DataFrame({"training_heaps": [300] * 4, "metric": ["sfr", "mpph", "sfr", "mpph"],
+                        "env": ["type", "type", "egad", "egad"],
+                        "verdict": ["inconclusive", "swap better", "learned better", "swap better"]})
+    causes = pd.DataFrame({"objects": ["all", "all", "seen", "all"], "cause": ["placement", "placement", "placement", "geometric"],
+                           "auc_correction": [0.51, 0.56, 0.99, 0.7]})
+    (line,) = readme.learned_lines(own, causes)
+    assert "after 300 training heaps" in line and "not a claim of the paper" in line
+    assert "SFR: inconclusive in 1 (type), learned better in 1 (egad); MPPH: swap better in 2 (type, egad)." in line
+    assert "by cause: geometric 0.70, placement 0.51-0.56 (0.5" in line  # the 'seen' split stays out

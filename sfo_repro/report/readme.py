@@ -3,8 +3,8 @@
 Every number the README's "Results" section states comes from
 :func:`results_block`, computed from ``claims.csv`` and
 ``sensitivity_long.csv``, with the emulated physical set's bullet
-(``fig5_physical.csv``) and the perception bullet (notebook 07's
-``perception_*.csv``); the block sits between :data:`BEGIN` and
+(``fig5_physical.csv``), the perception bullet (notebook 07's
+``perception_*.csv``) and the learned policy's (notebook 10's ``learned_*.csv``); the block sits between :data:`BEGIN` and
 :data:`END` in ``README.md``, and ``tests/test_readme.py`` fails when it is
 not what the artefacts give. After regenerating the artefacts::
 
@@ -100,6 +100,29 @@ def perception_lines(segmentation: pd.DataFrame, retrieval: pd.DataFrame | None,
     return [text]
 
 
+def learned_lines(own: pd.DataFrame, causes: pd.DataFrame | None) -> list[str]:
+    """The learned policy's bullet (this package's question, not the paper's),
+    from notebook 10's ``learned_claims.csv`` and ``learned_causes.csv``."""
+    if own is None or not len(own):
+        return []
+    size = int(own["training_heaps"].iloc[0])
+    parts = []
+    for metric, label in (("sfr", "SFR"), ("mpph", "MPPH")):
+        sub = own[own["metric"] == metric]
+        counts = sub["verdict"].value_counts()
+        parts.append(f"{label}: " + ", ".join(f"{v} in {n} ({', '.join(sub.loc[sub['verdict'] == v, 'env'])})"
+                                               for v, n in counts.items()))
+    line = (f"- **The paper's future work** (notebook 10; this package's question, not a claim of the paper): "
+            f"the `learned` policy, after {size} training heaps, against swap on the same held-out heaps: "
+            + "; ".join(parts) + ".")
+    if causes is not None and len(causes):
+        allc = causes[causes["objects"] == "all"]
+        by = {c: _range(g["auc_correction"]) for c, g in allc.groupby("cause", sort=True)}
+        line += (" AUC of the learned correction for telling a failure from a success, by cause: "
+                 + ", ".join(f"{c} {r}" for c, r in by.items()) + " (0.5: the depth image does not carry it).")
+    return [line]
+
+
 def results_block(claims: pd.DataFrame, sensitivity_long: pd.DataFrame | None,
                   extra_lines: list[str] | None = None) -> str:
     """The generated part of the README's results section (markdown).
@@ -174,6 +197,8 @@ def artefact_block(out_dir: str | Path = REPO_ROOT / "paper_figures") -> str:
     if read("perception_segmentation.csv") is not None:
         extra += perception_lines(read("perception_segmentation.csv"), read("perception_retrieval.csv"),
                                   read("perception_posp_deficit.csv"))
+    if read("learned_claims.csv") is not None:
+        extra += learned_lines(read("learned_claims.csv"), read("learned_causes.csv"))
     return results_block(claims, pd.read_csv(long_csv) if long_csv.exists() else None, extra)
 
 

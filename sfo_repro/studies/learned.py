@@ -110,6 +110,14 @@ class Collected:
     rows: list
     experience: dict
     objects: dict
+    seconds: float = float("nan")  # wall seconds the collection took when it ran (NaN: not recorded)
+
+    @property
+    def attempt_seconds(self) -> float:
+        """Seconds the workers spent in the attempts (the log's ``wall_s``,
+        summed): the collection's simulation cost without heap generation,
+        whatever the worker count, and known for a cached collection too."""
+        return float(sum(float(r["wall_s"] or 0.0) for r in self.rows))
 
     def frame(self):
         import pandas as pd
@@ -187,10 +195,13 @@ def collect(config, trials: range, *, coding_seed: int | None = None, workers: i
             with np.load(exp_path, allow_pickle=False) as z:
                 exp = {k: z[k] for k in z.files}
             rows = pd.read_parquet(log_path).to_dict("records")
-            objs = {int(k): v for k, v in json.loads(obj_path.read_text()).items()}
-            return Collected(rows, exp, objs)
+            meta = json.loads(obj_path.read_text())
+            raw, seconds = (meta["objects"], float(meta.get("seconds", "nan"))) if "objects" in meta else (meta, float("nan"))
+            objs = {int(k): v for k, v in raw.items()}
+            return Collected(rows, exp, objs, seconds)
         except (OSError, ValueError, KeyError):
             pass  # damaged: run again and rewrite
+    t_start = time.perf_counter()
     jobs = [HeapJob(config, t, coding_seed) for t in trials]
     results = {}
     bar = tqdm(total=len(jobs), desc=desc or f"learned: {config.env}", unit="heap", disable=not progress, leave=False)
@@ -214,7 +225,7 @@ def collect(config, trials: range, *, coding_seed: int | None = None, workers: i
         if e:
             parts.append({**e, "trial": np.full(len(e["reward"]), t, np.int64)})
     exp = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]} if parts else {}
-    out = Collected(rows, exp, objs)
+    out = Collected(rows, exp, objs, time.perf_counter() - t_start)
     if cache:
         from sfo_repro.paths import atomic_write_text
 
@@ -223,7 +234,8 @@ def collect(config, trials: range, *, coding_seed: int | None = None, workers: i
         log_path.with_suffix(".tmp.parquet").replace(log_path)
         np.savez(exp_path.with_suffix(".tmp.npz"), **exp)
         exp_path.with_suffix(".tmp.npz").replace(exp_path)
-        atomic_write_text(obj_path, json.dumps({str(k): v for k, v in objs.items()}))
+        atomic_write_text(obj_path, json.dumps({"objects": {str(k): v for k, v in objs.items()},
+                                                "seconds": out.seconds}))
     return out
 
 
@@ -393,10 +405,8 @@ def learning_curve(envs=CURVE_ENVS, sizes=TRAINING_SIZES, eval_heaps: int = 100,
     curve_rows, vs_rows, cause_rows, train_rows, per_trials = [], [], [], [], []
     for ei, env in enumerate(envs):
         big = max(sizes)
-        t0 = time.perf_counter()
         train = collect(learned_config(env, seed), range(big), coding_seed=eval_seed, workers=workers,
                         progress=progress, desc=f"{env}: {big} training heaps") if big > 0 else None
-        collect_s = time.perf_counter() - t0
         base = simulate(env, ["markov", "swap"], eval_heaps, Execution(seed=eval_seed, workers=workers,
                                                                        progress=progress))
         base_pt = per_trial_table(base)
@@ -421,7 +431,9 @@ def learning_curve(envs=CURVE_ENVS, sizes=TRAINING_SIZES, eval_heaps: int = 100,
                                "weights": None if model is None else model.digest,
                                **{f"{k}": np.nan if model is None else model.record[k] for k in (
                                    "steps_kept", "held_out_auc_corrected", "held_out_auc_planner")},
-                               "collect_s": collect_s if size == big else np.nan, "train_s": train_s})
+                               "collect_wall_s": train.seconds if size == big and train is not None else np.nan,
+                               "collect_attempt_s": train.attempt_seconds if size == big and train is not None else np.nan,
+                               "train_s": train_s})
             both = pd.concat([pt, base_pt[base_pt["policy"] == "swap"]], ignore_index=True)
             cmp = comparison_table(both, rng=trial_rng(eval_seed, ei * 1000 + size, "learned/versus-swap"),
                                    baseline="swap", n_resamples=n_resamples, n_permutations=n_permutations)
