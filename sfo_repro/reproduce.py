@@ -53,6 +53,9 @@ class NotebookSpec:
 
     name : short name for ``--only``.  file : under ``notebooks/``.
     artefacts : file names it writes into the output folder.
+    simulates : its runs are not in the per-heap results (it trains and
+        simulates as it goes), so ``--from-results`` leaves it out and keeps
+        its artefacts and manifest entries as they are.
     Its parameters, with their full and quick values, are declared in
     :mod:`sfo_repro.notebook_params` (:attr:`quick` reads them).
     """
@@ -61,6 +64,7 @@ class NotebookSpec:
     file: str
     title: str
     artefacts: tuple[str, ...]
+    simulates: bool = False
 
     @property
     def stem(self) -> str:
@@ -108,7 +112,7 @@ NOTEBOOKS: tuple[NotebookSpec, ...] = (
     NotebookSpec("learned", "10_learned_policy.ipynb", "The paper's future work: a policy that learns corrections",
                  _table("learned_curve") + _figure("learned_curve") + _table("learned_claims")
                  + _table("learned_vs_swap") + _table("learned_causes") + _table("learned_training")
-                 + _table("learned_sensitivity") + _table("learned_robustness")),
+                 + _table("learned_sensitivity") + _table("learned_robustness"), simulates=True),
 )
 
 
@@ -316,8 +320,20 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
     out = _resolve_out(out_dir)
     writable_dir(out / "notebooks")
     specs = select(only)
+    left_out = [s for s in specs if s.simulates] if from_results else []
+    if left_out and only:
+        raise UserInputError(f"notebook {left_out[0].file} cannot run --from-results: it trains and simulates as it "
+                             f"goes (no per-heap results hold its runs); run `sfo-repro reproduce --only "
+                             f"{left_out[0].name}`")
+    for spec in left_out:
+        import sys
+
+        print(f"sfo-repro: {spec.file} left out: it trains and simulates as it goes (no per-heap results hold its "
+              f"runs); its artefacts stay as they are (`sfo-repro reproduce --only {spec.name}` runs it)",
+              file=sys.stderr)
+    specs = [s for s in specs if s not in left_out]
     manifest_path = out / "MANIFEST.json"
-    entries, timings = _previous_entries(manifest_path, full=only is None)
+    entries, timings = _previous_entries(manifest_path, full=only is None and not left_out)
     for spec in tqdm(specs, desc="notebooks", unit="nb", disable=not progress):
         params = {"out_dir": out_dir_parameter(out), **(spec.quick if quick else {}), **(extra_params or {})}
         if from_results and any(p.name == "runs_from" for p in declared(spec.stem)):

@@ -213,3 +213,11 @@ def test_robustness_names_the_variants_that_change_a_verdict():
     assert rob.loc["sfr", "robust"] is False or not rob.loc["sfr", "robust"]
     assert rob.loc["sfr", "differs_under"] == "exec_noise_0" and rob.loc["sfr", "variants"] == 2
     assert bool(rob.loc["mpph", "robust"]) and rob.loc["mpph", "default_verdict"] == "swap better"
+
+
+def test_from_results_leaves_the_learned_notebook_out_and_refuses_it_by_name(tmp_path):
+    from sfo_repro.reproduce import NOTEBOOKS, reproduce
+
+    assert [s.name for s in NOTEBOOKS if s.simulates] == ["learned"]  # its runs are in no per-heap results
+    with pytest.raises(UserInputError, match="cannot run --from-results: it trains and simulates"):
+        reproduce(tmp_path / "figs", only=["learned"], from_results=True, progress=False)
