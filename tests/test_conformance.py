@@ -61,10 +61,22 @@ class _Recorder:
         self.policy.update(feedback)
 
 
+def _policy(name: str, config: RunConfig):
+    """A fresh policy as a run makes it; the learned one with its shipped network
+    where the environment has one, else with the within-heap memory alone."""
+    if name != "learned":
+        return make_policy(name)
+    from sfo_repro.policies import LearnedSettings
+    from sfo_repro.policies.learned import shipped_dir
+
+    shipped = (shipped_dir() / f"{config.env}.npz").exists()
+    return make_policy(name, learned=LearnedSettings() if shipped else LearnedSettings(across=False), env=config.env)
+
+
 def _trial(worlds, env, policy_name):
     sim, heaps = worlds
     config, objects, heap = heaps[env]
-    policy = _Recorder(make_policy(policy_name))
+    policy = _Recorder(_policy(policy_name, config))
     episode = make_episode(sim, config, objects.objects, make_perception("oracle"), max_failures=6)
     rows, end = run_trial(episode, heap, policy, seed=config.seed, trial=0, timing=config.timing)
     return [{**dataclasses.asdict(r), **{c: 0.0 for c in WALL_TIME_COLUMNS}} for r in rows], end, policy
@@ -85,7 +97,7 @@ def test_environment_policy_conformance(worlds, env, policy, tmp_path):
     json.dumps(pol.params())
     json.dumps(pol.state())
     pol.reset()
-    assert pol.state() in ({}, {"masked": {}}, {"discs": []}, {"discs": [], "pending": None})
+    assert pol.state() in ({}, {"masked": {}}, {"discs": []}, {"discs": [], "pending": None}, {"memory": {}})
     if policy == "markov":
         assert pol.state() == {}
     # what the policy was told: success, the grasp and the view, nothing of the simulator's truth

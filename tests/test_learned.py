@@ -142,6 +142,10 @@ def test_runs_without_the_policy_keep_their_description_and_with_it_name_its_set
     assert set_off.policy.learned == LearnedSettings(across=False)
     with pytest.raises(UserInputError, match="learned policy needs its settings"):
         make_policy("learned")
+    from sfo_repro.run import run_experiment
+
+    with pytest.raises(UserInputError, match="config.for_policies"):
+        run_experiment(base, ["learned"], 1, "unused-out-dir")
     with pytest.raises(UserInputError, match="weights must be 'shipped' or a 16-hex"):
         LearnedSettings(weights="../x")
     with pytest.raises(UserInputError, match="no learned-policy weights with digest"):

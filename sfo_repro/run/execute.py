@@ -107,6 +107,9 @@ def run_experiment(config: RunConfig, policies: Sequence[str], n_trials: int, ou
     for p in policies:
         if p not in POLICIES:
             raise UserInputError(f"unknown policy {p!r} (choose from {', '.join(POLICIES)})")
+    if "learned" in policies and config.policy.learned is None:
+        raise UserInputError("the learned policy's settings are part of the run description: pass "
+                             "config.for_policies(policies) (the defaults: both memories, shipped weights)")
     if n_trials < 1:
         raise UserInputError(f"--trials must be >= 1, got {n_trials}")
     if workers < 1:
