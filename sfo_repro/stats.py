@@ -183,7 +183,9 @@ def _combine(ma, mb, statistic: str):
         if statistic == "difference":
             return mb - ma
         if statistic == "ratio":
-            return mb / ma
+            # np.divide: a zero baseline gives +-inf or NaN (not finite: counted against the valid
+            # share), for Python floats (the point estimate) as for arrays (the resamples)
+            return np.divide(mb, ma)
     raise ValueError(f"unknown statistic {statistic!r}")
 
 

@@ -145,8 +145,12 @@ def _replace(obj, fields: list[str], value, path: str):
         raise UserInputError(f"cannot set {path!r}: {type(obj).__name__} has no field {name!r} "
                              f"(fields: {', '.join(sorted(known))})")
     current = getattr(obj, name)
-    if current is None and len(fields) > 1 and "settings" in known[name].metadata:
-        current = known[name].metadata["settings"]()  # an optional group (policy.learned): its defaults
+    if "settings" in known[name].metadata:  # an optional group (policy.learned)
+        if len(fields) == 1:
+            raise UserInputError(f"cannot set {path!r}: it is a group of settings; set one of its fields "
+                                 f"({', '.join(f.name for f in dataclasses.fields(known[name].metadata['settings']))})")
+        if current is None:
+            current = known[name].metadata["settings"]()  # its defaults
     if len(fields) > 1:
         if not dataclasses.is_dataclass(current):
             raise UserInputError(f"cannot set {path!r}: {name!r} is not a group of settings")

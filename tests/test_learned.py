@@ -140,6 +140,8 @@ def test_runs_without_the_policy_keep_their_description_and_with_it_name_its_set
 
     set_off = apply_variant(base, ["policy.learned.across=false"])  # an optional group set from its defaults
     assert set_off.policy.learned == LearnedSettings(across=False)
+    with pytest.raises(UserInputError, match="group of settings; set one of its fields"):
+        apply_variant(base, ["policy.learned=1"])
     with pytest.raises(UserInputError, match="learned policy needs its settings"):
         make_policy("learned")
     from sfo_repro.run import run_experiment

@@ -40,6 +40,8 @@ def _changed(value):
 def _leaf_fields(obj, prefix):
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
+        if value is None and "settings" in f.metadata:  # an optional group (policy.learned): its fields
+            value = f.metadata["settings"]()
         if dataclasses.is_dataclass(value):
             yield from _leaf_fields(value, f"{prefix}{f.name}.")
         else:

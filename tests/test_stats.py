@@ -135,6 +135,15 @@ def test_ratio_with_zero_baseline_heaps_is_unbounded():
     assert res.status == "unbounded" and res.high == math.inf and res.low == pytest.approx(300 / 9)
 
 
+def test_ratio_whose_baseline_mean_is_zero_is_infinite_not_an_error():
+    # every baseline heap 0 (e.g. swap picking nothing on a one-heap smoke run): the estimate is
+    # +inf (another policy's positive mean over 0), 0 / 0 is NaN; neither raises
+    res = bootstrap_compare([0.0, 0.0], [1.0, 2.0], rng(5), paired=True, statistic="ratio", n_resamples=200)
+    assert res.estimate == math.inf and res.valid_share == 0.0
+    both = bootstrap_compare([0.0], [0.0], rng(5), paired=True, statistic="ratio", n_resamples=200)
+    assert math.isnan(both.estimate)
+
+
 def test_permutation_p_counts_only_finite_permutations():
     # SFR-like values: baseline defined on one heap only. Label shuffles that leave a side with
     # no defined value are not permutations of the statistic: they are out of numerator and denominator
