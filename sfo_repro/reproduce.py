@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -326,8 +327,6 @@ def reproduce(out_dir: Path | str, *, quick: bool = False, only: list[str] | Non
                              f"goes (no per-heap results hold its runs); run `sfo-repro reproduce --only "
                              f"{left_out[0].name}`")
     for spec in left_out:
-        import sys
-
         print(f"sfo-repro: {spec.file} left out: it trains and simulates as it goes (no per-heap results hold its "
               f"runs); its artefacts stay as they are (`sfo-repro reproduce --only {spec.name}` runs it)",
               file=sys.stderr)

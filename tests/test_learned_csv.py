@@ -250,7 +250,7 @@ def test_train_from_csv_writes_out_and_refuses_to_overwrite(tmp_path, capsys):
     argv = ["train-learned", "--from-csv", str(src), "--env", "physical", "--out", str(out), "--quiet"]
     assert main(argv) == 0
     said = capsys.readouterr().out
-    assert "physical from 1 file(s): 4 attempts with images on 2 heaps (1 attempts without skipped" in said
+    assert "physical from 1 file(s): 4 attempts with images on 2 heaps (1 attempts without images skipped" in said
     assert "grippers suction, jaw (the physical environment's)" in said
     model = load_model(out / "physical")
     r = model.record

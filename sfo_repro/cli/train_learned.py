@@ -54,7 +54,6 @@ def register(subparsers) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from sfo_repro.errors import UserInputError
     from sfo_repro.paths import writable_dir
     from sfo_repro.policies.learned import shipped_dir
     from sfo_repro.studies.learned import (
@@ -70,22 +69,26 @@ def run_train(args: argparse.Namespace) -> int:
     heaps = max(TRAINING_SIZES) if args.heaps is None else args.heaps
     out = Path(args.out) if args.out is not None else shipped_dir()
     for env in envs:
-        for ext in (".npz", ".json"):
-            if (out / f"{env}{ext}").exists() and not args.force:
-                raise UserInputError(f"{out / f'{env}{ext}'} exists (use --force to overwrite)")
+        _refuse_existing(out, env, args.force)
     writable_dir(out)
     for env in envs:
-        model, _ = train_env(env, heaps, workers=args.workers, progress=not args.quiet)
-        model.record["command"] = f"sfo-repro train-learned --env {env} --heaps {heaps}"
-        from sfo_repro.policies.learned import make_model
-
-        model = make_model(model.arrays, model.record)
+        model, _ = train_env(env, heaps, workers=args.workers, progress=not args.quiet,
+                             extra={"command": f"sfo-repro train-learned --env {env} --heaps {heaps}"})
         npz, rec = write_weights(model, out)
         r = model.record
         print(f"{env}: {r['samples']} attempts on {r['heaps']} heaps ({r['held_out_samples']} held out), "
               f"step {r['steps_kept']} kept; held-out AUC corrected {r['held_out_auc_corrected']:.3f}, planner "
               f"{r['held_out_auc_planner']:.3f}; wrote {npz} and {rec} (digest {model.digest})")
     return 0
+
+
+def _refuse_existing(out: Path, env: str, force: bool) -> None:
+    """Nothing is overwritten: ``<out>/<env>.npz`` or ``.json`` existing stops the command unless ``force``."""
+    from sfo_repro.errors import UserInputError
+
+    for ext in (".npz", ".json"):
+        if (out / f"{env}{ext}").exists() and not force:
+            raise UserInputError(f"{out / f'{env}{ext}'} exists (use --force to overwrite)")
 
 
 def run_train_csv(args: argparse.Namespace) -> int:
@@ -118,9 +121,7 @@ def run_train_csv(args: argparse.Namespace) -> int:
     files = data_files(source) if source.is_dir() else [source]
     if not files:
         raise UserInputError(f"{source}: the folder holds no attempt-log CSVs")
-    for ext in (".npz", ".json"):
-        if (out / f"{env}{ext}").exists() and not args.force:
-            raise UserInputError(f"{out / f'{env}{ext}'} exists (use --force to overwrite)")
+    _refuse_existing(out, env, args.force)
     log = load_logs(files)
     grippers, grippers_from = learned_grippers(log, get_env(env).gripper_names)
     exp = learned_inputs(log, None, grippers, progress=not args.quiet)
@@ -136,7 +137,7 @@ def run_train_csv(args: argparse.Namespace) -> int:
     r = model.record
     which = f"the {env} environment's" if grippers_from == "env" else "the log's (not the environment's)"
     print(f"{env} from {len(files)} file(s): {r['samples']} attempts with images on {r['heaps']} heaps "
-          f"({extra['attempts_without_images']} attempts without skipped; {r['held_out_samples']} held out), "
+          f"({extra['attempts_without_images']} attempts without images skipped; {r['held_out_samples']} held out), "
           f"step {r['steps_kept']} kept; grippers {', '.join(grippers)} ({which}); held-out AUC corrected "
           f"{r['held_out_auc_corrected']:.3f}, planner {r['held_out_auc_planner']:.3f}; wrote {npz} and {rec} "
           f"(digest {model.digest})")

@@ -147,6 +147,14 @@ def causes_markdown(causes: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def verdict_tally(claims: pd.DataFrame, metric: str) -> str:
+    """``"swap better in 2 (type, egad), inconclusive in 1 (both)"``: the
+    verdicts of one metric's rows, most frequent first, with their environments."""
+    sub = claims[claims["metric"] == metric]
+    return ", ".join(f"{v} in {n} ({', '.join(sub.loc[sub['verdict'] == v, 'env'])})"
+                     for v, n in sub["verdict"].value_counts().items())
+
+
 def findings_facts(claims: pd.DataFrame, causes: pd.DataFrame) -> list[str]:
     """The closing cell's sentences: the verdicts counted, and per cause the
     correction's AUC (all objects), from the tables themselves."""
@@ -154,11 +162,9 @@ def findings_facts(claims: pd.DataFrame, causes: pd.DataFrame) -> list[str]:
     if len(claims):
         size = int(claims["training_heaps"].iloc[0])
         for metric in ("sfr", "mpph"):
-            sub = claims[claims["metric"] == metric]
-            counts = sub["verdict"].value_counts()
-            facts.append(f"{LABELS[metric]}, learned ({size} training heaps) against swap over {len(sub)} environments: "
-                         + ", ".join(f"{v} in {n} ({', '.join(sub.loc[sub['verdict'] == v, 'env'])})"
-                                     for v, n in counts.items()) + ".")
+            n_envs = int((claims["metric"] == metric).sum())
+            facts.append(f"{LABELS[metric]}, learned ({size} training heaps) against swap over {n_envs} environments: "
+                         + verdict_tally(claims, metric) + ".")
     if len(causes):
         for cause, g in causes[causes["objects"] == "all"].groupby("cause", sort=True):
             facts.append(f"Failures by {cause}: AUC of the learned correction "

@@ -105,13 +105,10 @@ def learned_lines(own: pd.DataFrame, causes: pd.DataFrame | None) -> list[str]:
     from notebook 10's ``learned_claims.csv`` and ``learned_causes.csv``."""
     if own is None or not len(own):
         return []
+    from sfo_repro.report.learned import verdict_tally  # one owner of the sentence (notebook 10's findings too)
+
     size = int(own["training_heaps"].iloc[0])
-    parts = []
-    for metric, label in (("sfr", "SFR"), ("mpph", "MPPH")):
-        sub = own[own["metric"] == metric]
-        counts = sub["verdict"].value_counts()
-        parts.append(f"{label}: " + ", ".join(f"{v} in {n} ({', '.join(sub.loc[sub['verdict'] == v, 'env'])})"
-                                               for v, n in counts.items()))
+    parts = [f"{label}: {verdict_tally(own, metric)}" for metric, label in (("sfr", "SFR"), ("mpph", "MPPH"))]
     line = (f"- **The paper's future work** (notebook 10; this package's question, not a claim of the paper): "
             f"the `learned` policy, after {size} training heaps, against swap on the same held-out heaps: "
             + "; ".join(parts) + ".")

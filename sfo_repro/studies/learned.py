@@ -120,12 +120,15 @@ class Collected:
         return float(sum(float(r["wall_s"] or 0.0) for r in self.rows))
 
     def frame(self):
-        import pandas as pd
+        """The attempt log as a DataFrame (built once; callers must not modify it)."""
+        if getattr(self, "_frame", None) is None:
+            import pandas as pd
 
-        from sfo_repro.run.trial import ATTEMPT_COLUMNS
+            from sfo_repro.run.trial import ATTEMPT_COLUMNS
 
-        return pd.DataFrame(self.rows, columns=list(ATTEMPT_COLUMNS)).convert_dtypes(convert_integer=False,
-                                                                                      convert_boolean=False)
+            self._frame = pd.DataFrame(self.rows, columns=list(ATTEMPT_COLUMNS)).convert_dtypes(
+                convert_integer=False, convert_boolean=False)
+        return self._frame
 
     def upto(self, n_heaps: int) -> dict:
         """Experience of trials ``< n_heaps``."""
@@ -349,14 +352,14 @@ def train_correction(experience: dict, *, env: str, grippers: tuple[str, ...], n
 
 
 def train_env(env: str, n_heaps: int, *, eval_seed: int = 0, seed: int = LEARN_SEED, workers: int = 1,
-              progress: bool = True, settings: TrainSettings = TrainSettings()):
+              progress: bool = True, settings: TrainSettings = TrainSettings(), extra: dict | None = None):
     """Collect ``n_heaps`` training heaps of ``env`` and fit the network
-    (returns (model, collected))."""
+    (returns (model, collected)); ``extra`` joins its record."""
     config = learned_config(env, seed)
     data = collect(config, range(n_heaps), coding_seed=eval_seed, workers=workers, progress=progress,
                    desc=f"training heaps: {env}")
     model = train_correction(data.upto(n_heaps), env=env, grippers=config.spec.gripper_names, n_heaps=n_heaps,
-                             settings=settings, extra={"seed": seed, "coding_seed": eval_seed})
+                             settings=settings, extra={"seed": seed, "coding_seed": eval_seed, **(extra or {})})
     return model, data
 
 
@@ -395,7 +398,7 @@ def learning_curve(envs=CURVE_ENVS, sizes=TRAINING_SIZES, eval_heaps: int = 100,
     import pandas as pd
 
     from sfo_repro.experiments import Execution, simulate
-    from sfo_repro.metrics import per_trial_table
+    from sfo_repro.metrics import compute_metrics, per_trial_table
     from sfo_repro.policies import LearnedSettings
     from sfo_repro.policies.learned import cache_weights_dir, save_model
     from sfo_repro.rng import trial_rng
@@ -411,6 +414,8 @@ def learning_curve(envs=CURVE_ENVS, sizes=TRAINING_SIZES, eval_heaps: int = 100,
                                                                        progress=progress))
         base_pt = per_trial_table(base)
         per_trials.append(base_pt.assign(training_heaps=-1))
+        # (policy, training heaps, per-trial table, attempt log) of each point of the curve
+        points = [(p, None, base_pt[base_pt["policy"] == p], base[base["policy"] == p]) for p in ("markov", "swap")]
         seen_objects = set()
         for size in sizes:
             t1 = time.perf_counter()
@@ -427,6 +432,7 @@ def learning_curve(envs=CURVE_ENVS, sizes=TRAINING_SIZES, eval_heaps: int = 100,
                          progress=progress, desc=f"{env}: learned after {size} heaps")
             pt = per_trial_table(ev.frame()).assign(training_heaps=size)
             per_trials.append(pt)
+            points.append(("learned", size, pt, ev.frame()))
             train_rows.append({"env": env, "training_heaps": size, "samples": 0 if model is None else model.record["samples"],
                                "weights": None if model is None else model.digest,
                                **{f"{k}": np.nan if model is None else model.record[k] for k in (
@@ -445,20 +451,17 @@ def learning_curve(envs=CURVE_ENVS, sizes=TRAINING_SIZES, eval_heaps: int = 100,
                 seen_objects = {o for t in range(big) for o in train.objects.get(t, [])}
                 cause_rows.extend(_cause_table(env, size, ev, seen_objects, trial_rng(eval_seed, ei, "learned/auc"),
                                                n_resamples))
-        for frame, size in [(base_pt[base_pt["policy"] == p], None) for p in ("markov", "swap")] + [
-                (x[x["policy"] == "learned"], int(x["training_heaps"].iloc[0])) for x in per_trials[-len(sizes):]]:
+        for policy, size, frame, log in points:
             for metric in ("mpph", "sfr", "posp"):
                 vals = frame[metric].to_numpy(np.float64)
                 res = bootstrap_mean(vals, trial_rng(eval_seed, ei, f"learned/curve/{metric}/{size}"),
                                      n_resamples=n_resamples)
-                curve_rows.append({"env": env, "policy": frame["policy"].iloc[0], "training_heaps": size,
+                curve_rows.append({"env": env, "policy": policy, "training_heaps": size,
                                    "metric": metric, "estimate": res.estimate, "low": res.low, "high": res.high,
                                    "n_trials": len(vals)})
-            rel = frame["r"].to_numpy(np.float64)
-            att = frame["attempts"].to_numpy(np.float64)
-            curve_rows.append({"env": env, "policy": frame["policy"].iloc[0], "training_heaps": size,
-                               "metric": "reliability", "estimate": float(rel.sum() / max(att.sum(), 1)),
-                               "low": np.nan, "high": np.nan, "n_trials": len(rel)})
+            curve_rows.append({"env": env, "policy": policy, "training_heaps": size, "metric": "reliability",
+                               "estimate": float(compute_metrics(log)["reliability"].iloc[0]),  # the one definition
+                               "low": np.nan, "high": np.nan, "n_trials": len(frame)})
     return LearningCurve(pd.DataFrame(curve_rows), pd.DataFrame(vs_rows), pd.DataFrame(cause_rows),
                          pd.DataFrame(train_rows), pd.concat(per_trials, ignore_index=True))
 
